@@ -22,3 +22,21 @@ _ENVS = {
 for _id, (_entry, _steps, _kwargs) in _ENVS.items():
     if _id not in registry:
         register(id=_id, entry_point=_entry, max_episode_steps=_steps, kwargs=_kwargs)
+
+from torchrl_mega.envs.goal_env import (  # noqa: E402
+    SUCCESS_KEY,
+    GoalEnvReward,
+    SuccessInObservation,
+    UnknownEnvError,
+    make_gym_goal_env,
+    make_torchrl_goal_env,
+)
+
+__all__ = [
+    "SUCCESS_KEY",
+    "GoalEnvReward",
+    "SuccessInObservation",
+    "UnknownEnvError",
+    "make_gym_goal_env",
+    "make_torchrl_goal_env",
+]
