@@ -1,0 +1,1 @@
+backend: csv   # one CSV per scalar under <run dir>/logs/scalars/

@@ -1,0 +1,2 @@
+# Pursue the environment's desired goal: the HER baseline.
+name: env

@@ -1,0 +1,166 @@
+"""The optimisation side of the base agent: optimisers, gradient clipping, target updates, policy delay."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.modules import AdditiveGaussianModule
+from torchrl.objectives import SoftUpdate
+
+from torchrl_mega.agent.exploration import EpsilonRandomModule
+from torchrl_mega.agent.loss import GoalDDPGLoss, GoalTD3Loss
+from torchrl_mega.agent.normalizer import ObsGoalNormalizer
+
+
+class NonFiniteLossError(RuntimeError):
+    """A loss became NaN or infinite; raised before any parameter is touched by that step."""
+
+
+class GoalConditionedAgent(nn.Module):
+    """Owns a :class:`GoalDDPGLoss` / :class:`GoalTD3Loss` and performs the paper's optimisation step.
+
+    One call of :meth:`update` is one optimisation step: critic step (Adam, gradient *value* clipping), actor
+    step every ``policy_delay`` calls, and a Polyak update of the target networks every
+    ``target_update_every`` calls (paper: tau 0.05 every 40 steps; TD3 doubles the interval).
+
+    Args:
+        actor, critic: the networks the loss was built from (the actor is the rollout policy).
+        normalizer: the shared :class:`ObsGoalNormalizer` (saved with the agent).
+        loss: the loss module.
+
+    Keyword Args:
+        lr: Adam learning rate of both networks. Defaults to 1e-3.
+        grad_clip: gradient value clip, ``None`` for none. Defaults to 5.
+        tau: Polyak coefficient. Defaults to 0.05.
+        target_update_every: optimisation steps between target updates. Defaults to 40.
+        policy_delay: critic steps per actor step (TD3: 2). Defaults to 1.
+    """
+
+    def __init__(
+        self,
+        actor: TensorDictModule,
+        critic: TensorDictModule,
+        normalizer: ObsGoalNormalizer,
+        loss: GoalDDPGLoss | GoalTD3Loss,
+        *,
+        lr: float = 1e-3,
+        grad_clip: float | None = 5.0,
+        tau: float = 0.05,
+        target_update_every: int = 40,
+        policy_delay: int = 1,
+    ) -> None:
+        super().__init__()
+        self.actor = actor
+        self.loss = loss
+        self.normalizer = normalizer
+        self.__dict__["critic"] = critic  # its trained parameters live in the loss (TD3 keeps two copies)
+        self.grad_clip = grad_clip
+        self.target_update_every = int(target_update_every)
+        self.policy_delay = int(policy_delay)
+        self.actor_params = list(loss.actor_network_params.values(True, True))
+        self.critic_params = list(self._critic_params().values(True, True))
+        self.actor_optim = torch.optim.Adam(self.actor_params, lr=lr)
+        self.critic_optim = torch.optim.Adam(self.critic_params, lr=lr)
+        self.target_updater = SoftUpdate(loss, tau=tau)
+        self.register_buffer("optim_steps", torch.zeros((), dtype=torch.long))
+
+    def _critic_params(self) -> TensorDictBase:
+        if isinstance(self.loss, GoalTD3Loss):
+            return self.loss.qvalue_network_params
+        return self.loss.value_network_params
+
+    def update(self, batch: TensorDictBase) -> TensorDictBase:
+        """One optimisation step on a (relabeled) batch; returns detached scalar metrics.
+
+        Raises:
+            NonFiniteLossError: if a loss is NaN or infinite (the step is not applied).
+        """
+        critic_loss, info = self.loss.critic_loss(batch)
+        step = int(self.optim_steps)
+        update_actor = step % self.policy_delay == 0
+        actor_loss = actor_info = None
+        if update_actor:
+            actor_loss, actor_info = self.loss.actor_loss(batch)
+        losses = (
+            critic_loss.detach()
+            if actor_loss is None
+            else torch.stack([critic_loss.detach(), actor_loss.detach()])
+        )
+        if not bool(torch.isfinite(losses).all()):
+            raise NonFiniteLossError(
+                f"non-finite loss at optimisation step {step} (critic {critic_loss.item():.4g}"
+                + ("" if actor_loss is None else f", actor {actor_loss.item():.4g}")
+                + "): lower the learning rate or check the rewards and observations"
+            )
+        # One backward for both: the actor loss reads the critic through detached parameters, so stepping the
+        # critic first would invalidate the actor's graph; neither loss sends gradient into the other network.
+        self.critic_optim.zero_grad(set_to_none=True)
+        self.actor_optim.zero_grad(set_to_none=True)
+        (critic_loss if actor_loss is None else critic_loss + actor_loss).backward()
+        if self.grad_clip is not None:
+            torch.nn.utils.clip_grad_value_(self.critic_params, self.grad_clip)
+            torch.nn.utils.clip_grad_value_(self.actor_params, self.grad_clip)
+        self.critic_optim.step()
+        if actor_loss is not None:
+            self.actor_optim.step()
+        self.optim_steps += 1
+        if int(self.optim_steps) % self.target_update_every == 0:
+            self.target_updater.step()
+        metrics = {
+            "loss_critic": critic_loss.detach(),
+            "q_pred": info["pred_value"].detach().mean(),
+            "q_target": info["target_value"].detach().mean(),
+        }
+        if actor_info is not None:
+            metrics["loss_actor"] = actor_loss.detach()
+            metrics["action_penalty"] = actor_info["action_penalty"]
+        return TensorDict(metrics, [])
+
+    def exploration_policy(
+        self, action_spec, *, noise: float = 0.1, eps: float = 0.1
+    ) -> TensorDictSequential:
+        """Actor + Gaussian noise (``noise * max_action``) + epsilon-random actions, for collection."""
+        max_action = self.loss.max_action
+        modules: list[nn.Module] = [self.actor]
+        if noise > 0:
+            modules.append(
+                AdditiveGaussianModule(
+                    action_spec, sigma_init=noise, sigma_end=noise, std=max_action, annealing_num_steps=1
+                )
+            )
+        modules.append(EpsilonRandomModule(action_spec, eps=eps))
+        return TensorDictSequential(*modules)
+
+    @torch.no_grad()
+    def q_value(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """``Q(s, g, pi(s, g))`` with the trained critic (first critic for TD3), shape ``[..., 1]``."""
+        td = TensorDict(
+            {self.actor.in_keys[0]: observation, self.actor.in_keys[1]: goal},
+            batch_size=observation.shape[:-1],
+        )
+        td = self.actor(td)
+        params = self._critic_params()
+        if isinstance(self.loss, GoalTD3Loss):
+            params = params[0]
+        critic = self.__dict__["critic"]
+        with params.to_module(critic):
+            td = critic(td)
+        return td.get(critic.out_keys[0])
+
+    # -- state ---------------------------------------------------------------------------------------------
+    def state_dict(self, *args, **kwargs) -> dict[str, Any]:  # type: ignore[override]
+        return {
+            "modules": super().state_dict(*args, **kwargs),
+            "actor_optim": self.actor_optim.state_dict(),
+            "critic_optim": self.critic_optim.state_dict(),
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any], strict: bool = True):  # type: ignore[override]
+        result = super().load_state_dict(state_dict["modules"], strict=strict)
+        self.actor_optim.load_state_dict(state_dict["actor_optim"])
+        self.critic_optim.load_state_dict(state_dict["critic_optim"])
+        return result

@@ -1,0 +1,195 @@
+"""DDPG / TD3 losses with the paper's extras (appendix C, "Base Implementation").
+
+TorchRL's :class:`~torchrl.objectives.DDPGLoss` and :class:`~torchrl.objectives.TD3Loss` extended with
+
+- Bellman targets clipped to ``[-1 / (1 - gamma), 0]`` (the range of returns of a -1 / 0 reward),
+  through :class:`ClippedTD0Estimator`;
+- an l2 penalty on the actor's unscaled output, ``action_l2 * mean((pi(s, g) / max_action) ** 2)``;
+- one interface, :meth:`critic_loss` / :meth:`actor_loss`, so the optimisation step can update the
+  critic and the actor on their own cadences (TD3's policy delay).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.objectives import DDPGLoss, TD3Loss
+from torchrl.objectives.value import TD0Estimator
+
+
+class ClippedTD0Estimator(TD0Estimator):
+    """TD(0) target ``r + gamma * (1 - terminated) * V(s')`` clamped to ``[min_return, max_return]``.
+
+    Keyword Args:
+        min_return: lower bound of the target (``-1 / (1 - gamma)`` for -1 / 0 rewards).
+        max_return: upper bound of the target (``0`` for -1 / 0 rewards).
+        **kwargs: passed to :class:`~torchrl.objectives.value.TD0Estimator`.
+    """
+
+    def __init__(self, *, min_return: float | None, max_return: float | None, **kwargs):
+        super().__init__(**kwargs)
+        self.min_return = min_return
+        self.max_return = max_return
+
+    def value_estimate(self, tensordict, target_params=None, next_value=None, **kwargs):
+        value = super().value_estimate(
+            tensordict, target_params=target_params, next_value=next_value, **kwargs
+        )
+        return value.clamp(self.min_return, self.max_return)
+
+
+def return_bounds(gamma: float, clip_target: bool) -> tuple[float | None, float | None]:
+    """The range of discounted returns of a sparse -1 / 0 reward, or no bounds."""
+    return (-1.0 / (1.0 - gamma), 0.0) if clip_target else (None, None)
+
+
+class _GoalLossMixin:
+    """What both losses add: the clipped estimator and the action penalty."""
+
+    def _setup_goal_loss(self, gamma: float, action_l2: float, max_action: float, clip_target: bool) -> None:
+        self.gamma = float(gamma)
+        self.action_l2 = float(action_l2)
+        self.max_action = float(max_action)
+        self.min_return, self.max_return = return_bounds(self.gamma, clip_target)
+        self._install_estimator()
+
+    def _install_estimator(self) -> None:
+        estimator = ClippedTD0Estimator(
+            gamma=self.gamma,
+            value_network=self._estimator_value_network(),
+            min_return=self.min_return,
+            max_return=self.max_return,
+        )
+        keys = self.tensor_keys
+        estimator.set_keys(
+            value=keys.state_action_value, reward=keys.reward, done=keys.done, terminated=keys.terminated
+        )
+        # Assigning ``loss.value_estimator = ...`` would be swallowed by nn.Module's submodule registration.
+        self._value_estimator = estimator
+
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        if "gamma" in hyperparams:
+            self.gamma = float(hyperparams["gamma"])
+        self._install_estimator()
+        return self
+
+    def action_penalty(self, action: torch.Tensor) -> torch.Tensor:
+        return self.action_l2 * (action / self.max_action).pow(2).mean()
+
+
+class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
+    """DDPG with a target actor, clipped targets and the action l2 penalty.
+
+    Args:
+        actor_network: deterministic actor writing ``"action"``.
+        value_network: critic writing ``"state_action_value"``.
+
+    Keyword Args:
+        gamma: discount. Defaults to 0.98.
+        action_l2: coefficient of the penalty on ``action / max_action``. Defaults to 0.1.
+        max_action: the actor's output bound. Defaults to 1.
+        clip_target: clip targets to ``[-1 / (1 - gamma), 0]``. Defaults to ``True``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_mega.agent import make_actor_critic
+        >>> actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+        >>> loss = GoalDDPGLoss(actor, critic, gamma=0.9)
+        >>> B = 4
+        >>> td = TensorDict({"observation": torch.randn(B, 3), "desired_goal": torch.randn(B, 2),
+        ...     "action": torch.rand(B, 2), "next": {"observation": torch.randn(B, 3),
+        ...     "desired_goal": torch.randn(B, 2), "reward": -torch.ones(B, 1),
+        ...     "done": torch.zeros(B, 1, dtype=torch.bool),
+        ...     "terminated": torch.zeros(B, 1, dtype=torch.bool)}}, [B])
+        >>> critic_loss, info = loss.critic_loss(td)
+        >>> bool((info["target_value"] >= -10).all() and (info["target_value"] <= 0).all())
+        True
+    """
+
+    def __init__(
+        self,
+        actor_network,
+        value_network,
+        *,
+        gamma: float = 0.98,
+        action_l2: float = 0.1,
+        max_action: float = 1.0,
+        clip_target: bool = True,
+    ) -> None:
+        super().__init__(actor_network, value_network, delay_actor=True, delay_value=True, loss_function="l2")
+        self._setup_goal_loss(gamma, action_l2, max_action, clip_target)
+
+    def _estimator_value_network(self):
+        return self.actor_critic
+
+    def critic_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        return self.loss_value(tensordict)
+
+    def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        return self.loss_actor(tensordict)
+
+    def loss_actor(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        td = tensordict.select(*self.actor_in_keys, *self.value_exclusive_keys, strict=False).detach()
+        with self.actor_network_params.to_module(self.actor_network):
+            td = self.actor_network(td)
+        with self._cached_detached_value_params.to_module(self.value_network):
+            td = self.value_network(td)
+        q = td.get(self.tensor_keys.state_action_value).squeeze(-1)
+        penalty = self.action_penalty(td.get(self.actor_network.out_keys[0]))
+        return -q.mean() + penalty, {"action_penalty": penalty.detach(), "q_pi": q.detach().mean()}
+
+
+class GoalTD3Loss(_GoalLossMixin, TD3Loss):
+    """TD3 with clipped targets and the action l2 penalty (policy delay is the optimiser's job).
+
+    Keyword Args:
+        gamma, action_l2, max_action, clip_target: as :class:`GoalDDPGLoss`.
+        policy_noise: std of the target policy smoothing noise, in units of ``max_action``. Defaults to 0.1.
+        noise_clip: its clip, in units of ``max_action``. Defaults to 0.3.
+    """
+
+    def __init__(
+        self,
+        actor_network,
+        qvalue_network,
+        *,
+        gamma: float = 0.98,
+        action_l2: float = 0.1,
+        max_action: float = 1.0,
+        clip_target: bool = True,
+        policy_noise: float = 0.1,
+        noise_clip: float = 0.3,
+    ) -> None:
+        super().__init__(
+            actor_network,
+            qvalue_network,
+            bounds=(-max_action, max_action),
+            num_qvalue_nets=2,
+            policy_noise=policy_noise * max_action,
+            noise_clip=noise_clip * max_action,
+            loss_function="l2",
+            delay_actor=True,
+            delay_qvalue=True,
+        )
+        self._setup_goal_loss(gamma, action_l2, max_action, clip_target)
+
+    def _estimator_value_network(self):
+        return None  # TD3 writes the next value into the batch itself
+
+    def critic_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        loss, meta = self.value_loss(tensordict)
+        meta["pred_value"] = meta["pred_value"][0]
+        return loss, meta
+
+    def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        td = tensordict.select(*self.actor_network.in_keys, strict=False)
+        with self.actor_network_params.to_module(self.actor_network):
+            td = self.actor_network(td)
+        penalty = self.action_penalty(td.get(self.actor_network.out_keys[0]))
+        q_td = td.select(*self.qvalue_network.in_keys, strict=False).expand(
+            self.num_qvalue_nets, *td.batch_size
+        )
+        q = self._vmap_qvalue_network00(q_td, self._cached_detach_qvalue_network_params)
+        q = q.get(self.tensor_keys.state_action_value).squeeze(-1)[0]
+        return -q.mean() + penalty, {"action_penalty": penalty.detach(), "q_pi": q.detach().mean()}

@@ -1,0 +1,16 @@
+"""rfaab relabeling as a replay Writer / Sampler pair, and the MEP prioritised sampler."""
+
+from torchrl_mega.replay.ratios import GROUPS, RFAABRatios
+from torchrl_mega.replay.sampler import GROUP_KEY, RFAABSampler
+from torchrl_mega.replay.writer import EPISODE_KEY, STEP_KEY, STEPS_LEFT_KEY, RFAABWriter
+
+__all__ = [
+    "GROUPS",
+    "GROUP_KEY",
+    "EPISODE_KEY",
+    "STEP_KEY",
+    "STEPS_LEFT_KEY",
+    "RFAABRatios",
+    "RFAABSampler",
+    "RFAABWriter",
+]

@@ -1,0 +1,181 @@
+"""A replay Writer that stores whole episodes contiguously, with the bookkeeping rfaab needs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import NestedKey, TensorDictBase
+from torchrl.data.replay_buffers.writers import Writer
+
+EPISODE_KEY = "episode"
+STEP_KEY = "episode_step"
+STEPS_LEFT_KEY = "episode_steps_left"
+
+
+class RFAABWriter(Writer):
+    """Writes collector batches to a 1-D storage one complete episode at a time.
+
+    A collector over ``E`` parallel envs yields batches of shape ``[E, T]`` whose episodes may start in one
+    batch and end in a later one. This writer keeps each env's unfinished episode aside and, when the
+    episode ends (``done_key`` is set), writes it into consecutive storage slots with three extra entries
+    per transition: ``"episode"`` (a global episode id), ``"episode_step"`` (t) and ``"episode_steps_left"``
+    (transitions after this one in its episode). Future relabeling can then find the achieved goal ``k``
+    steps later at slot ``index + k`` without any search.
+
+    An episode never wraps around the end of the storage: when it does not fit, writing restarts at slot 0.
+    Because future goals only look forward, the surviving tail of a partly overwritten old episode still
+    points only at its own transitions, so every stored slot stays valid for relabeling.
+
+    Unfinished episodes are part of :meth:`state_dict` (and :meth:`dumps`), so a resumed run loses nothing.
+
+    Args:
+        done_key: the key marking the last transition of an episode. Defaults to ``("next", "done")``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+        >>> done = torch.zeros(2, 3, 1, dtype=torch.bool); done[:, 2] = True
+        >>> batch = TensorDict({"x": torch.randn(2, 3, 1), ("next", "done"): done}, [2, 3])
+        >>> _ = rb.extend(batch)  # two envs, one 3-step episode each
+        >>> len(rb), rb[:]["episode_steps_left"].flatten().tolist()
+        (6, [2, 1, 0, 2, 1, 0])
+    """
+
+    def __init__(self, done_key: NestedKey = ("next", "done")) -> None:
+        super().__init__()
+        self.done_key = done_key
+        self._cursor = 0
+        self._episodes = 0
+        self._pending: list[list[TensorDictBase]] = []
+
+    # -- writing -------------------------------------------------------------------------------------------
+    def add(self, data: TensorDictBase) -> torch.Tensor:
+        return self.extend(data.unsqueeze(0))
+
+    def extend(self, data: TensorDictBase) -> torch.Tensor:
+        """Buffers ``data`` (``[T]`` for one env, ``[*envs, T]`` for batched envs) and writes every finished
+        episode. Returns the storage indices written (possibly empty)."""
+        if data.ndim == 0:
+            raise ValueError("RFAABWriter.extend expects a batch of transitions with a time dimension")
+        rows = data.reshape(-1, data.shape[-1]) if data.ndim > 1 else data.unsqueeze(0)
+        # "index" is what the buffer writes back into incoming batches; it is not part of a transition.
+        rows = rows.exclude("index")
+        if not self._pending:
+            self._pending = [[] for _ in range(rows.shape[0])]
+        elif len(self._pending) != rows.shape[0]:
+            raise ValueError(
+                f"RFAABWriter got batches from {rows.shape[0]} envs after {len(self._pending)}: "
+                "use one writer per set of parallel envs"
+            )
+        done = rows.get(self.done_key).reshape(rows.shape[0], rows.shape[1])
+        ends = done.nonzero().tolist()  # one sync: [(env, t), ...] in env-major order
+        finished: list[TensorDictBase] = []
+        from_this_batch: list[tuple[int, int, int]] = []  # (env, first t, last t + 1) of each episode's tail
+        start = [0] * rows.shape[0]
+        for env, t in ends:
+            chunks = self._pending[env]
+            chunks.append(rows[env, start[env] : t + 1])
+            finished.append(torch.cat(chunks) if len(chunks) > 1 else chunks[0])
+            from_this_batch.append((env, start[env], t + 1))
+            self._pending[env] = []
+            start[env] = t + 1
+        for env, s in enumerate(start):
+            if s < rows.shape[1]:
+                # A copy: collectors may reuse the memory of the batch they hand out.
+                self._pending[env].append(rows[env, s:].clone())
+        # The buffer records the returned index in the incoming batch: give each incoming transition its
+        # slot, or -1 while its episode is unfinished.
+        out = torch.full(rows.shape[:2], -1, dtype=torch.long, device=rows.device)
+        if finished:
+            index = self._write_episodes(finished)
+            end = 0
+            for episode, (env, s, e) in zip(finished, from_this_batch, strict=True):
+                end += episode.shape[0]
+                out[env, s:e] = index[end - (e - s) : end]
+        return out.reshape(data.shape)
+
+    def _write_episodes(self, episodes: list[TensorDictBase]) -> torch.Tensor:
+        flat = torch.cat(episodes)
+        device = flat.device
+        lengths = torch.tensor([ep.shape[0] for ep in episodes], device=device)
+        capacity = self._storage._max_size_along_dim0(batched_data=flat)
+        if int(lengths.max()) > capacity:
+            raise ValueError(f"an episode of {int(lengths.max())} steps does not fit a storage of {capacity}")
+        starts = []
+        cursor = self._cursor
+        for length in lengths.tolist():
+            if cursor + length > capacity:
+                cursor = 0
+            starts.append(cursor)
+            cursor += length
+        self._cursor = cursor
+        starts_t = torch.tensor(starts, device=device)
+        first = torch.cumsum(lengths, 0) - lengths  # offset of each episode's first step in `flat`
+        episode_of_row = torch.repeat_interleave(torch.arange(len(episodes), device=device), lengths)
+        step = torch.arange(flat.shape[0], device=device) - first[episode_of_row]
+        index = starts_t[episode_of_row] + step
+        flat.set(EPISODE_KEY, (self._episodes + episode_of_row).unsqueeze(-1))
+        flat.set(STEP_KEY, step.unsqueeze(-1))
+        flat.set(STEPS_LEFT_KEY, (lengths[episode_of_row] - 1 - step).unsqueeze(-1))
+        self._episodes += len(episodes)
+        self._storage.set(index, flat)
+        return index
+
+    def end_pending_episodes(self) -> torch.Tensor:
+        """Writes every unfinished episode as if it ended now (e.g. when resuming, since the envs restart).
+
+        Future relabeling of these episodes only uses the steps that were actually collected."""
+        finished = [torch.cat(chunks) for chunks in self._pending if chunks]
+        self._pending = [[] for _ in self._pending]
+        if not finished:
+            return torch.zeros(0, dtype=torch.long)
+        return self._write_episodes(finished)
+
+    @property
+    def episodes_written(self) -> int:
+        return self._episodes
+
+    @property
+    def pending_transitions(self) -> int:
+        """Transitions of unfinished episodes, held until their episode ends."""
+        return sum(chunk.shape[0] for chunks in self._pending for chunk in chunks)
+
+    # -- state ---------------------------------------------------------------------------------------------
+    def _empty(self, empty_write_count: bool = True) -> None:
+        self._cursor = 0
+        self._episodes = 0
+        self._pending = []
+
+    def state_dict(self) -> dict[str, Any]:
+        pending = [torch.cat(chunks) if chunks else None for chunks in self._pending]
+        return {"cursor": self._cursor, "episodes": self._episodes, "pending": pending}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._cursor = int(state_dict["cursor"])
+        self._episodes = int(state_dict["episodes"])
+        self._pending = [[] if td is None else [td] for td in state_dict["pending"]]
+
+    def dumps(self, path: str | Path) -> None:
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        state = self.state_dict()
+        with open(path / "writer_metadata.json", "w") as f:
+            json.dump({"cursor": state["cursor"], "episodes": state["episodes"]}, f)
+        pending = {str(i): td for i, td in enumerate(state["pending"]) if td is not None}
+        torch.save({"n_envs": len(state["pending"]), "pending": pending}, path / "writer_pending.pt")
+
+    def loads(self, path: str | Path) -> None:
+        path = Path(path)
+        with open(path / "writer_metadata.json") as f:
+            meta = json.load(f)
+        saved = torch.load(path / "writer_pending.pt", weights_only=False)
+        pending = [saved["pending"].get(str(i)) for i in range(saved["n_envs"])]
+        self.load_state_dict({**meta, "pending": pending})
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(cursor={self._cursor}, episodes={self._episodes})"

@@ -1,0 +1,49 @@
+"""The SELECT interface: given the start of new episodes, choose their behavioural goals."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class GoalSelector(nn.Module):
+    """Chooses one behavioural goal per resetting env (Algorithm 1, SELECT).
+
+    Subclasses implement :meth:`select`; they may also learn from finished episodes through
+    :meth:`episode_end` (the cutoff mechanism does) and keep state in their ``state_dict``.
+    Everything they need from training (the replay buffer's achieved goals, a density model, the critic) is
+    handed to them at construction: no global state.
+    """
+
+    def select(
+        self, observation: torch.Tensor, desired_goal: torch.Tensor, achieved_goal: torch.Tensor
+    ) -> torch.Tensor:
+        """Returns goals ``[n, G]`` for ``n`` envs starting an episode.
+
+        Args:
+            observation: first observations ``[n, obs_dim]`` (raw, unnormalised).
+            desired_goal: the environment's desired goals ``[n, G]``.
+            achieved_goal: the goals achieved at the first state ``[n, G]``.
+        """
+        raise NotImplementedError
+
+    def episode_end(self, intrinsic_success: torch.Tensor) -> None:
+        """Called with one bool per finished training episode: was its behavioural goal achieved?"""
+
+    def metrics(self) -> dict[str, float]:
+        """Scalars to log (e.g. the cutoff value)."""
+        return {}
+
+
+class EnvGoalSelector(GoalSelector):
+    """Pursue the environment's own desired goal: the HER baseline (``selector=env``).
+
+    Example:
+        >>> import torch
+        >>> g = torch.randn(3, 2)
+        >>> bool((EnvGoalSelector().select(torch.zeros(3, 4), g, torch.zeros(3, 2)) == g).all())
+        True
+    """
+
+    def select(self, observation, desired_goal, achieved_goal):
+        return desired_goal

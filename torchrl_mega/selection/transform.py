@@ -1,0 +1,146 @@
+"""The goal-selection env Transform: behavioural goals at reset, intrinsic success at every step."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from tensordict import NestedKey, TensorDictBase
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs.transforms import Transform
+from torchrl.envs.transforms.utils import _get_reset
+
+from torchrl_mega.selection.base import GoalSelector
+
+RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+class GoalSelectionTransform(Transform):
+    """Replaces the goal the policy reads by a behavioural goal chosen by a :class:`GoalSelector`.
+
+    At each reset, for every sub-env being reset (independently inside a batched env), the selector picks a
+    behavioural goal from the new first observation; it is written to ``goal_key`` (where the policy reads its
+    goal) for the whole episode, while the environment's own desired goal is kept under ``env_goal_key``
+    (relabeling's "actual" group and evaluation need it). At each step the transform checks, with
+    ``reward_fn``, whether the behavioural goal was achieved and keeps per env
+
+    - ``reached_key``: whether it was achieved on this step,
+    - ``count_key``: how many steps of the episode achieved it (what go-explore reads),
+    - ``success_key``: whether it was achieved at any step so far (intrinsic success, first-visit basis).
+
+    When an episode ends, the selector's :meth:`~GoalSelector.episode_end` receives its intrinsic success
+    (the cutoff mechanism learns from it). Evaluation envs simply do without this transform.
+
+    Args:
+        selector: the SELECT function.
+        reward_fn: ``(achieved_goal [n, G], goal [n, G]) -> reward [n, 1]`` with 0 meaning achieved.
+
+    Keyword Args:
+        goal_key: the goal the policy reads. Defaults to ``"desired_goal"``.
+        env_goal_key: where the env's desired goal is kept. Defaults to ``"env_goal"``.
+        achieved_goal_key: Defaults to ``"achieved_goal"``.
+        observation_key: Defaults to ``"observation"``.
+        reached_key, count_key, success_key: names of the tracking entries.
+        done_key: the done entry that ends episodes. Defaults to ``"done"``.
+        success_reward: reward of an achieved goal. Defaults to 0.
+
+    Example:
+        >>> import torch
+        >>> from torchrl.envs import SerialEnv
+        >>> from torchrl_mega.envs import make_torchrl_goal_env, GoalEnvReward
+        >>> from torchrl_mega.selection import EnvGoalSelector
+        >>> env = SerialEnv(2, lambda: make_torchrl_goal_env("FetchReach-v4"))
+        >>> select = GoalSelectionTransform(EnvGoalSelector(), GoalEnvReward("FetchReach-v4"))
+        >>> env = env.append_transform(select)
+        >>> td = env.rollout(3)
+        >>> bool((td["desired_goal"] == td["env_goal"]).all()), td["next", "goal_reached_count"].shape
+        (True, torch.Size([2, 3, 1]))
+    """
+
+    def __init__(
+        self,
+        selector: GoalSelector,
+        reward_fn: RewardFn,
+        *,
+        goal_key: NestedKey = "desired_goal",
+        env_goal_key: NestedKey = "env_goal",
+        achieved_goal_key: NestedKey = "achieved_goal",
+        observation_key: NestedKey = "observation",
+        reached_key: NestedKey = "goal_reached",
+        count_key: NestedKey = "goal_reached_count",
+        success_key: NestedKey = "intrinsic_success",
+        done_key: NestedKey = "done",
+        success_reward: float = 0.0,
+    ) -> None:
+        super().__init__(
+            in_keys=[goal_key, achieved_goal_key, observation_key], out_keys=[goal_key, env_goal_key]
+        )
+        self.selector = selector
+        self.reward_fn = reward_fn
+        self.goal_key = goal_key
+        self.env_goal_key = env_goal_key
+        self.achieved_goal_key = achieved_goal_key
+        self.observation_key = observation_key
+        self.reached_key = reached_key
+        self.count_key = count_key
+        self.success_key = success_key
+        self.done_key = done_key
+        self.success_reward = success_reward
+
+    # -- episode boundaries --------------------------------------------------------------------------------
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        env_goal = tensordict_reset.get(self.goal_key)
+        batch = tensordict_reset.batch_size
+        reset = _get_reset("_reset", tensordict) if tensordict is not None else None
+        if reset is None or reset.shape != batch:
+            reset = torch.ones(batch, dtype=torch.bool, device=env_goal.device)
+        previous = tensordict.get(self.goal_key, None) if tensordict is not None else None
+        if previous is None or previous.shape != env_goal.shape:
+            previous, reset = env_goal, torch.ones(batch, dtype=torch.bool, device=env_goal.device)
+        rows = reset.nonzero(as_tuple=True)
+        goal = previous.clone()
+        if rows[0].numel():
+            chosen = self.selector.select(
+                tensordict_reset.get(self.observation_key)[rows],
+                env_goal[rows],
+                tensordict_reset.get(self.achieved_goal_key)[rows],
+            )
+            goal[rows] = chosen.to(goal.dtype)
+        tensordict_reset.set(self.env_goal_key, env_goal)
+        tensordict_reset.set(self.goal_key, goal)
+        zero_count = torch.zeros(*batch, 1, dtype=torch.long, device=env_goal.device)
+        no = torch.zeros(*batch, 1, dtype=torch.bool, device=env_goal.device)
+        keep = reset.logical_not().unsqueeze(-1)
+        for key, blank in ((self.count_key, zero_count), (self.success_key, no), (self.reached_key, no)):
+            old = tensordict.get(key, None) if tensordict is not None else None
+            tensordict_reset.set(
+                key, blank if old is None or old.shape != blank.shape else torch.where(keep, old, blank)
+            )
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        goal = tensordict.get(self.goal_key)
+        next_tensordict.set(self.env_goal_key, next_tensordict.get(self.goal_key))
+        next_tensordict.set(self.goal_key, goal)
+        reward = self.reward_fn(next_tensordict.get(self.achieved_goal_key), goal)
+        reached = (reward >= self.success_reward).reshape(*goal.shape[:-1], 1)
+        count = tensordict.get(self.count_key) + reached.long()
+        success = tensordict.get(self.success_key) | reached
+        next_tensordict.set(self.reached_key, reached)
+        next_tensordict.set(self.count_key, count)
+        next_tensordict.set(self.success_key, success)
+        done = next_tensordict.get(self.done_key, None)
+        if done is not None and bool(done.any()):
+            self.selector.episode_end(success[done.reshape(success.shape)])
+        return next_tensordict
+
+    # -- specs ---------------------------------------------------------------------------------------------
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        goal_spec = observation_spec[self.goal_key]
+        shape = observation_spec.shape
+        device = goal_spec.device
+        observation_spec[self.env_goal_key] = goal_spec.clone()
+        observation_spec[self.count_key] = Unbounded((*shape, 1), dtype=torch.long, device=device)
+        observation_spec[self.success_key] = Bounded(0, 1, (*shape, 1), dtype=torch.bool, device=device)
+        observation_spec[self.reached_key] = Bounded(0, 1, (*shape, 1), dtype=torch.bool, device=device)
+        return observation_spec

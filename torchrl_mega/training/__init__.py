@@ -1,0 +1,54 @@
+"""Everything ``train.py`` is made of: factories, schedule, evaluation, checkpoints, bookkeeping."""
+
+from torchrl_mega.training.checkpoint import (
+    MissingCheckpointError,
+    find_checkpoint,
+    load_checkpoint,
+    restore_training_state,
+    save_checkpoint,
+    training_state,
+)
+from torchrl_mega.training.evaluation import evaluate
+from torchrl_mega.training.factories import (
+    SELECTORS,
+    ConfigError,
+    make_agent,
+    make_collector,
+    make_env,
+    make_eval_env,
+    make_logger,
+    make_replay,
+    make_reward_fn,
+    make_selector,
+    make_train_env,
+)
+from torchrl_mega.training.progress import Cadence, EpisodeStats, MetricMeans, RunProgress
+from torchrl_mega.training.schedule import OptimizationSchedule
+from torchrl_mega.training.setup import setup_run
+
+__all__ = [
+    "SELECTORS",
+    "Cadence",
+    "ConfigError",
+    "EpisodeStats",
+    "MetricMeans",
+    "MissingCheckpointError",
+    "OptimizationSchedule",
+    "RunProgress",
+    "evaluate",
+    "find_checkpoint",
+    "load_checkpoint",
+    "make_agent",
+    "make_collector",
+    "make_env",
+    "make_eval_env",
+    "make_logger",
+    "make_replay",
+    "make_reward_fn",
+    "make_selector",
+    "make_train_env",
+    "restore_training_state",
+    "save_checkpoint",
+    "setup_run",
+    "training_state",
+]

@@ -1,0 +1,173 @@
+"""``make_*`` factories: everything ``train.py`` builds, from its Hydra config."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import DeviceCastTransform, EnvBase, SerialEnv, TransformedEnv
+from torchrl.record.loggers import Logger, get_logger
+
+from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, GoalTD3Loss, make_actor_critic
+from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
+from torchrl_mega.replay import RFAABRatios, RFAABSampler, RFAABWriter
+from torchrl_mega.selection import EnvGoalSelector, GoalSelectionTransform, GoalSelector
+
+
+class ConfigError(ValueError):
+    """A configuration problem, reported as one line."""
+
+
+def _env_kwargs(cfg: DictConfig) -> dict[str, Any]:
+    kwargs = OmegaConf.to_container(cfg.env.kwargs, resolve=True) if cfg.env.get("kwargs") else {}
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()}
+
+
+def make_reward_fn(cfg: DictConfig) -> GoalEnvReward:
+    """The env's vectorised ``compute_reward`` as a torch function."""
+    return GoalEnvReward(cfg.env.id, offset=cfg.env.get("reward_offset", 0.0), **_env_kwargs(cfg))
+
+
+def _env_factory(cfg: DictConfig) -> Callable[[], EnvBase]:
+    env_id, kwargs = cfg.env.id, {**_env_kwargs(cfg), "max_episode_steps": int(cfg.env.max_episode_steps)}
+
+    def make() -> EnvBase:
+        return make_torchrl_goal_env(env_id, **kwargs)
+
+    return make
+
+
+def make_env(cfg: DictConfig, num_envs: int) -> EnvBase:
+    """``num_envs`` copies of the goal env in a :class:`~torchrl.envs.SerialEnv` (on 2 cores SerialEnv beats
+    ParallelEnv; set ``train.parallel=true`` for ParallelEnv on bigger machines)."""
+    make = _env_factory(cfg)
+    if cfg.train.get("parallel", False):
+        from torchrl.envs import ParallelEnv
+
+        env = ParallelEnv(num_envs, make)
+    else:
+        env = SerialEnv(num_envs, make)
+    return env
+
+
+def make_train_env(cfg: DictConfig, selector: GoalSelector, reward_fn) -> TransformedEnv:
+    """Training envs with the goal-selection transform (behavioural goals, intrinsic success)."""
+    env = make_env(cfg, cfg.train.num_envs)
+    env.set_seed(int(cfg.seed))
+    return TransformedEnv(env, GoalSelectionTransform(selector, reward_fn))
+
+
+def make_eval_env(cfg: DictConfig) -> EnvBase:
+    """Evaluation envs: the plain goal env, whose policy input is the env's desired goal."""
+    env = make_env(cfg, cfg.train.eval_envs)
+    env.set_seed(int(cfg.seed) + 10_000)
+    if str(cfg.device) != "cpu":  # the actor lives on the device; the simulator on the host
+        env = TransformedEnv(env, DeviceCastTransform(cfg.device))
+    return env
+
+
+def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
+    """Actor, critic, normaliser, DDPG or TD3 loss and their optimisers, on ``cfg.device``."""
+    a = cfg.agent
+    spec = env.observation_spec
+    action_spec = env.action_spec
+    max_action = float(action_spec.space.high.max())
+    actor, critic, normalizer = make_actor_critic(
+        spec["observation"].shape[-1],
+        spec["desired_goal"].shape[-1],
+        action_spec.shape[-1],
+        max_action,
+        hidden=tuple(a.hidden),
+        layer_norm=bool(a.layer_norm),
+    )
+    actor, critic = actor.to(cfg.device), critic.to(cfg.device)
+    common = {
+        "gamma": a.gamma,
+        "action_l2": a.action_l2,
+        "max_action": max_action,
+        "clip_target": a.clip_target,
+    }
+    if a.name == "ddpg":
+        loss = GoalDDPGLoss(actor, critic, **common)
+    elif a.name == "td3":
+        loss = GoalTD3Loss(actor, critic, policy_noise=a.policy_noise, noise_clip=a.noise_clip, **common)
+    else:
+        raise ConfigError(f"unknown agent {a.name!r}: use agent=ddpg or agent=td3")
+    return GoalConditionedAgent(
+        actor,
+        critic,
+        normalizer,
+        loss,
+        lr=a.lr,
+        grad_clip=a.grad_clip,
+        tau=a.tau,
+        target_update_every=a.target_update_every,
+        policy_delay=a.policy_delay,
+    ).to(cfg.device)
+
+
+def make_replay(cfg: DictConfig, reward_fn) -> TensorDictReplayBuffer:
+    """The rfaab replay buffer: episode Writer + relabeling Sampler over a tensor storage."""
+    try:
+        ratios = RFAABRatios.parse(cfg.relabel)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    size = cfg.train.buffer_size or cfg.train.total_steps + cfg.env.max_episode_steps * cfg.train.num_envs
+    sampler = RFAABSampler(
+        ratios,
+        reward_fn,
+        terminate_on_success=bool(cfg.env.terminate_on_success),
+        future_only=cfg.train.relabel_warmup_steps > 0,
+    )
+    storage_device = cfg.device if cfg.train.get("replay_on_device", False) else "cpu"
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(int(size), device=storage_device),
+        sampler=sampler,
+        writer=RFAABWriter(),
+        batch_size=int(cfg.train.batch_size),
+    )
+
+
+SELECTORS: dict[str, Callable[..., GoalSelector]] = {"env": lambda cfg, **refs: EnvGoalSelector()}
+
+
+def make_selector(cfg: DictConfig, **refs: Any) -> GoalSelector:
+    """The SELECT function named by ``cfg.selector.name`` (references such as the buffer are passed on)."""
+    name = cfg.selector.name
+    if name not in SELECTORS:
+        raise ConfigError(f"unknown selector {name!r}: choose one of {sorted(SELECTORS)} (conf/selector/)")
+    return SELECTORS[name](cfg, **refs)
+
+
+def make_collector(cfg: DictConfig, env: EnvBase, policy, collected: int = 0) -> Collector:
+    """A TorchRL collector stepping every env once per batch row; random actions for the first
+    ``train.random_steps`` env steps (counting those already collected before a resume)."""
+    frames_per_batch = cfg.train.num_envs * cfg.train.steps_per_batch
+    remaining = max(cfg.train.total_steps - collected, frames_per_batch)
+    random_frames = max(cfg.train.random_steps - collected, 0)
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=remaining,
+        init_random_frames=random_frames or None,
+        policy_device=cfg.device,
+        env_device="cpu",
+        storing_device="cpu",
+        auto_register_policy_transforms=False,
+    )
+
+
+def make_logger(cfg: DictConfig, run_dir: Path) -> Logger:
+    backend = cfg.logger.backend
+    kwargs: dict[str, Any] = {}
+    if backend == "wandb":
+        kwargs["wandb_kwargs"] = dict(cfg.logger.get("wandb_kwargs") or {})
+    try:
+        return get_logger(backend, logger_name=str(run_dir), experiment_name="logs", **kwargs)
+    except ImportError as err:
+        raise ConfigError(f"logger={backend} needs its package ({err}): pip install '.[{backend}]'") from None

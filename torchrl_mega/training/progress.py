@@ -1,0 +1,106 @@
+"""Run bookkeeping for ``train.py``: counters, cadences and running episode statistics."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_mega.envs.goal_env import SUCCESS_KEY
+
+
+@dataclass
+class Cadence:
+    """Fires every ``every`` env steps (``every <= 0`` never fires)."""
+
+    every: int
+    next_at: int = 0
+
+    def __post_init__(self) -> None:
+        if self.next_at == 0:
+            self.next_at = self.every
+
+    def due(self, step: int) -> bool:
+        if self.every <= 0 or step < self.next_at:
+            return False
+        while self.next_at <= step:
+            self.next_at += self.every
+        return True
+
+
+@dataclass
+class RunProgress:
+    """Everything about a run's progress that a checkpoint must restore."""
+
+    env_steps: int = 0
+    optim_steps: int = 0
+    episodes: int = 0
+    best_test_success: float = 0.0
+    last_test_success: float = float("nan")
+    eval_cadence: Cadence = field(default_factory=lambda: Cadence(0))
+    log_cadence: Cadence = field(default_factory=lambda: Cadence(0))
+    checkpoint_cadence: Cadence = field(default_factory=lambda: Cadence(0))
+
+    def state_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            setattr(self, key, Cadence(**value) if key.endswith("_cadence") else value)
+
+
+class EpisodeStats:
+    """Running statistics of finished training episodes (train success, intrinsic success)."""
+
+    def __init__(self, window: int = 10) -> None:
+        self.recent_intrinsic: deque[float] = deque(maxlen=window)
+        self._interval: dict[str, list[float]] = {"train_success": [], "intrinsic_success": []}
+        self._t0 = time.perf_counter()
+        self._steps0 = 0
+
+    def add_batch(self, batch: TensorDictBase) -> int:
+        """Reads the episodes that ended in a collector batch; returns how many ended."""
+        done = batch.get(("next", "done")).squeeze(-1)
+        if not bool(done.any()):
+            return 0
+        success = batch.get(("next", SUCCESS_KEY)).squeeze(-1)[done]
+        self._interval["train_success"] += success.float().tolist()
+        intrinsic = batch.get(("next", "intrinsic_success"), None)
+        if intrinsic is not None:
+            values = intrinsic.squeeze(-1)[done].float().tolist()
+            self._interval["intrinsic_success"] += values
+            self.recent_intrinsic.extend(values)
+        return int(done.sum())
+
+    def flush(self, env_steps: int) -> dict[str, float]:
+        """Means over the log interval, and the env steps per second since the last flush."""
+        now = time.perf_counter()
+        out = {k: sum(v) / len(v) for k, v in self._interval.items() if v}
+        if self.recent_intrinsic:
+            out["intrinsic_success_last10"] = sum(self.recent_intrinsic) / len(self.recent_intrinsic)
+        out["env_steps_per_s"] = (env_steps - self._steps0) / max(now - self._t0, 1e-9)
+        self._interval = {k: [] for k in self._interval}
+        self._t0, self._steps0 = now, env_steps
+        return out
+
+
+class MetricMeans:
+    """Sums scalar metrics on their device and averages them at log time (one host sync per key)."""
+
+    def __init__(self) -> None:
+        self._sums: dict[str, torch.Tensor] = {}
+        self._counts: dict[str, int] = {}
+
+    def add(self, metrics: TensorDictBase) -> None:
+        for key, value in metrics.items():
+            self._sums[key] = self._sums[key] + value if key in self._sums else value.clone()
+            self._counts[key] = self._counts.get(key, 0) + 1
+
+    def flush(self) -> dict[str, float]:
+        out = {k: float(v) / self._counts[k] for k, v in self._sums.items()}
+        self._sums, self._counts = {}, {}
+        return out

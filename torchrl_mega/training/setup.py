@@ -1,0 +1,45 @@
+"""Run set-up: seeding, threads, and what ``resume=`` means."""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_mega.training.checkpoint import MissingCheckpointError, find_checkpoint
+
+
+def setup_run(cfg: DictConfig, output_dir: Path) -> tuple[DictConfig, Path, Path | None]:
+    """Returns ``(config, run directory, checkpoint to resume or None)`` and seeds everything.
+
+    With ``resume=<run dir>`` the run continues in its own directory with the configuration it was started
+    with (read from ``<run dir>/.hydra/config.yaml``); other overrides of the resuming command are ignored,
+    except ``train.total_steps`` which may be raised to train longer.
+    """
+    resume_from = None
+    run_dir = Path(output_dir)
+    if cfg.get("resume"):
+        run_dir = Path(str(cfg.resume)).expanduser().resolve()
+        resume_from = find_checkpoint(run_dir)
+        saved = run_dir / ".hydra" / "config.yaml"
+        if not saved.exists():
+            raise MissingCheckpointError(
+                f"resume={run_dir}: no .hydra/config.yaml, so the run cannot be rebuilt"
+            )
+        total = cfg.train.total_steps
+        cfg = OmegaConf.load(saved)
+        cfg.train.total_steps = max(cfg.train.total_steps, total)
+        cfg.resume = str(run_dir)
+    if cfg.get("torch_threads"):
+        torch.set_num_threads(int(cfg.torch_threads))
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
+        from torchrl_mega.training.factories import ConfigError
+
+        raise ConfigError(f"device={cfg.device} but no CUDA device is visible: use device=cpu")
+    return cfg, run_dir, resume_from

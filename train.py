@@ -1,0 +1,174 @@
+"""Train a goal-conditioned agent with MEGA-style goal selection: the paper's Algorithm 1.
+
+python train.py                                   # short FetchReach run (CPU, a few minutes)
+python train.py env=pointmaze selector=mega       # the paper's PointMaze
+python train.py -m seed=0,1 agent=ddpg,td3        # a sweep (add hydra/launcher=joblib for parallel jobs)
+python train.py resume=outputs/2026-12-14/20-00-00  # continue a killed run
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from torchrl_mega.agent import NonFiniteLossError
+from torchrl_mega.envs import UnknownEnvError
+from torchrl_mega.training import (
+    ConfigError,
+    EpisodeStats,
+    MetricMeans,
+    MissingCheckpointError,
+    OptimizationSchedule,
+    RunProgress,
+    evaluate,
+    load_checkpoint,
+    make_agent,
+    make_collector,
+    make_eval_env,
+    make_logger,
+    make_replay,
+    make_reward_fn,
+    make_selector,
+    make_train_env,
+    restore_training_state,
+    save_checkpoint,
+    setup_run,
+    training_state,
+)
+from torchrl_mega.training.cli import exit_on_bad_overrides
+
+CONF_DIR = Path(__file__).parent / "conf"
+
+
+def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> dict[str, float]:
+    # --- build: env, agent, replay, SELECT -------------------------------------------------------------
+    reward_fn = make_reward_fn(cfg)
+    eval_env = make_eval_env(cfg)
+    agent = make_agent(cfg, eval_env)
+    replay = make_replay(cfg, reward_fn)
+    selector = make_selector(cfg, replay=replay, agent=agent, reward_fn=reward_fn)
+    train_env = make_train_env(cfg, selector, reward_fn)
+    schedule = OptimizationSchedule(cfg.train.optimize_every, cfg.train.min_buffer)
+    progress = RunProgress()
+    progress.eval_cadence.every = progress.eval_cadence.next_at = cfg.train.eval_every
+    progress.log_cadence.every = progress.log_cadence.next_at = cfg.train.log_every
+    progress.checkpoint_cadence.every = progress.checkpoint_cadence.next_at = cfg.train.checkpoint_every
+    if resume_from is not None:
+        state = load_checkpoint(resume_from, replay)
+        restore_training_state(state, agent=agent, selector=selector, schedule=schedule, progress=progress)
+        replay.writer.end_pending_episodes()  # the envs restart: unfinished episodes end where they stopped
+        train_env.set_seed(int(cfg.seed) + progress.env_steps)
+    logger = make_logger(cfg, run_dir)
+
+    def checkpoint() -> None:
+        state = training_state(
+            OmegaConf.to_container(cfg, resolve=True),
+            agent=agent,
+            selector=selector,
+            schedule=schedule,
+            progress=progress,
+        )
+        save_checkpoint(run_dir, state, replay if cfg.train.checkpoint_replay else None)
+
+    def log(values: dict[str, float]) -> None:
+        for name, value in values.items():
+            logger.log_scalar(name, value, step=progress.env_steps)
+
+    # --- loop: collect with the exploration policy, store, optimise, evaluate ---------------------------
+    policy = agent.exploration_policy(
+        train_env.action_spec, noise=cfg.agent.action_noise, eps=cfg.agent.epsilon
+    )
+    collector = make_collector(cfg, train_env, policy, collected=progress.env_steps)
+    episodes, losses = EpisodeStats(), MetricMeans()
+    bar = tqdm(
+        total=cfg.train.total_steps, initial=progress.env_steps, disable=not cfg.train.progress, unit="step"
+    )
+    for batch in collector:
+        n = batch.numel()
+        progress.env_steps += n
+        progress.episodes += episodes.add_batch(batch)
+        agent.normalizer.update(torch.cat([batch["observation"], batch["desired_goal"]], -1))
+        replay.extend(batch)
+        replay.sampler.future_only = progress.env_steps < cfg.train.relabel_warmup_steps
+        for _ in range(schedule.steps_for(n, len(replay))):
+            losses.add(agent.update(replay.sample().to(cfg.device)))
+            progress.optim_steps += 1
+        if progress.eval_cadence.due(progress.env_steps):
+            result = evaluate(
+                eval_env,
+                agent.actor,
+                cfg.train.eval_episodes,
+                cfg.env.max_episode_steps,
+                success=cfg.env.eval_success,
+            )
+            progress.last_test_success = result["test_success"]
+            progress.best_test_success = max(progress.best_test_success, result["test_success"])
+            log(result)
+            bar.set_postfix(test_success=f"{result['test_success']:.2f}")
+        if progress.log_cadence.due(progress.env_steps):
+            log(
+                {
+                    **losses.flush(),
+                    **episodes.flush(progress.env_steps),
+                    **selector.metrics(),
+                    "optim_steps": progress.optim_steps,
+                    "buffer_size": len(replay),
+                }
+            )
+        if progress.checkpoint_cadence.due(progress.env_steps):
+            checkpoint()
+        bar.update(n)
+        if progress.env_steps >= cfg.train.total_steps:
+            break
+    bar.close()
+    collector.shutdown()
+
+    # --- finish: a last evaluation and checkpoint ------------------------------------------------------
+    result = evaluate(
+        eval_env,
+        agent.actor,
+        cfg.train.eval_episodes,
+        cfg.env.max_episode_steps,
+        success=cfg.env.eval_success,
+    )
+    progress.last_test_success = result["test_success"]
+    progress.best_test_success = max(progress.best_test_success, result["test_success"])
+    log(result)
+    checkpoint()
+    summary = {
+        "env_steps": progress.env_steps,
+        "optim_steps": progress.optim_steps,
+        "episodes": progress.episodes,
+        "test_success": progress.last_test_success,
+        "best_test_success": progress.best_test_success,
+    }
+    print(
+        f"done: {cfg.env.name} / {cfg.selector.name} / {cfg.agent.name}, {summary['env_steps']} env steps, "
+        f"{summary['optim_steps']} optimisation steps: test success {summary['test_success']:.2f} "
+        f"(best {summary['best_test_success']:.2f}); logs and checkpoint in {run_dir}"
+    )
+    return summary
+
+
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> float:
+    try:
+        cfg, run_dir, resume_from = setup_run(cfg, Path(HydraConfig.get().runtime.output_dir))
+        return train(cfg, run_dir, resume_from)["test_success"]
+    except NonFiniteLossError as err:
+        print(f"error: {err}; the last good checkpoint is kept", file=sys.stderr)
+        sys.exit(3)
+    except (ConfigError, UnknownEnvError, MissingCheckpointError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    exit_on_bad_overrides(CONF_DIR)
+    main()
