@@ -99,6 +99,7 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
         for _ in range(schedule.steps_for(n, len(replay))):
             losses.add(agent.update(replay.sample().to(cfg.device)))
             progress.optim_steps += 1
+            selector.optimization_step(progress.optim_steps)
         if progress.eval_cadence.due(progress.env_steps):
             result = evaluate(
                 eval_env,

@@ -27,6 +27,9 @@ class GoalSelector(nn.Module):
         """
         raise NotImplementedError
 
+    def optimization_step(self, step: int) -> None:
+        """Called after every optimisation step (``step`` counts them): refit density models and the like."""
+
     def episode_end(self, intrinsic_success: torch.Tensor) -> None:
         """Called with one bool per finished training episode: was its behavioural goal achieved?"""
 
