@@ -160,7 +160,10 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
     try:
-        cfg, run_dir, resume_from = setup_run(cfg, Path(HydraConfig.get().runtime.output_dir))
+        hydra_cfg = HydraConfig.get()
+        cfg, run_dir, resume_from = setup_run(
+            cfg, Path(hydra_cfg.runtime.output_dir), list(hydra_cfg.overrides.task)
+        )
         return train(cfg, run_dir, resume_from)["test_success"]
     except NonFiniteLossError as err:
         print(f"error: {err}; the last good checkpoint is kept", file=sys.stderr)

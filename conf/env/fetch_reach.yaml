@@ -11,6 +11,7 @@ env:
   reward_offset: 0.0
   go_explore: 0.1
 relabel: future_4
+torch_threads: 1   # robust on a shared 2-core machine
 agent:
   gamma: 0.98
   hidden: [256, 256]

@@ -103,7 +103,8 @@ class GoalConditionedAgent(nn.Module):
         (critic_loss if actor_loss is None else critic_loss + actor_loss).backward()
         if self.grad_clip is not None:
             torch.nn.utils.clip_grad_value_(self.critic_params, self.grad_clip)
-            torch.nn.utils.clip_grad_value_(self.actor_params, self.grad_clip)
+            if actor_loss is not None:
+                torch.nn.utils.clip_grad_value_(self.actor_params, self.grad_clip)
         self.critic_optim.step()
         if actor_loss is not None:
             self.actor_optim.step()
@@ -124,7 +125,7 @@ class GoalConditionedAgent(nn.Module):
         self, action_spec, *, noise: float = 0.1, eps: float = 0.1
     ) -> TensorDictSequential:
         """Actor + Gaussian noise (``noise * max_action``) + epsilon-random actions, for collection."""
-        max_action = self.loss.max_action
+        max_action = self.loss.action_scale
         modules: list[nn.Module] = [self.actor]
         if noise > 0:
             modules.append(

@@ -35,6 +35,8 @@ class ClippedTD0Estimator(TD0Estimator):
         value = super().value_estimate(
             tensordict, target_params=target_params, next_value=next_value, **kwargs
         )
+        if self.min_return is None and self.max_return is None:
+            return value
         return value.clamp(self.min_return, self.max_return)
 
 
@@ -49,7 +51,7 @@ class _GoalLossMixin:
     def _setup_goal_loss(self, gamma: float, action_l2: float, max_action: float, clip_target: bool) -> None:
         self.gamma = float(gamma)
         self.action_l2 = float(action_l2)
-        self.max_action = float(max_action)
+        self.action_scale = float(max_action)
         self.min_return, self.max_return = return_bounds(self.gamma, clip_target)
         self._install_estimator()
 
@@ -74,7 +76,7 @@ class _GoalLossMixin:
         return self
 
     def action_penalty(self, action: torch.Tensor) -> torch.Tensor:
-        return self.action_l2 * (action / self.max_action).pow(2).mean()
+        return self.action_l2 * (action / self.action_scale).pow(2).mean()
 
 
 class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):

@@ -123,7 +123,10 @@ class RFAABWriter(Writer):
         flat.set(STEP_KEY, step.unsqueeze(-1))
         flat.set(STEPS_LEFT_KEY, (lengths[episode_of_row] - 1 - step).unsqueeze(-1))
         self._episodes += len(episodes)
-        self._storage.set(index, flat)
+        # The storage would count written items as its length; with slots skipped at the end of a pass the
+        # length is the highest slot ever written instead (as TorchRL's own ``write_at`` does).
+        self._storage.set(index, flat, set_cursor=False)
+        self._storage._len = min(max(len(self._storage), int(index.max()) + 1), capacity)
         return index
 
     def end_pending_episodes(self) -> torch.Tensor:

@@ -10,7 +10,8 @@ class GoalSelector(nn.Module):
     """Chooses one behavioural goal per resetting env (Algorithm 1, SELECT).
 
     Subclasses implement :meth:`select`; they may also learn from finished episodes through
-    :meth:`episode_end` (the cutoff mechanism does) and keep state in their ``state_dict``.
+    :meth:`episode_end` (the cutoff mechanism and GoalDisc do), refit models in :meth:`optimization_step`
+    and keep state in their ``state_dict``.
     Everything they need from training (the replay buffer's achieved goals, a density model, the critic) is
     handed to them at construction: no global state.
     """
@@ -30,8 +31,21 @@ class GoalSelector(nn.Module):
     def optimization_step(self, step: int) -> None:
         """Called after every optimisation step (``step`` counts them): refit density models and the like."""
 
-    def episode_end(self, intrinsic_success: torch.Tensor) -> None:
-        """Called with one bool per finished training episode: was its behavioural goal achieved?"""
+    def episode_end(
+        self,
+        intrinsic_success: torch.Tensor,
+        start_observation: torch.Tensor | None = None,
+        behavioural_goal: torch.Tensor | None = None,
+    ) -> None:
+        """Called when training episodes end (by :class:`~torchrl_mega.selection.GoalSelectionTransform`).
+
+        Args:
+            intrinsic_success: ``[k]`` bools, one per finished episode: was its behavioural goal achieved at
+                some step (the cutoff mechanism learns from it)?
+            start_observation: ``[k, obs_dim]`` first observations of those episodes (GoalDisc trains on
+                them), or ``None`` when the caller does not track them.
+            behavioural_goal: ``[k, G]`` the goals they pursued, or ``None``.
+        """
 
     def metrics(self) -> dict[str, float]:
         """Scalars to log (e.g. the cutoff value)."""

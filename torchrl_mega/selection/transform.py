@@ -29,7 +29,9 @@ class GoalSelectionTransform(Transform):
     - ``success_key``: whether it was achieved at any step so far (intrinsic success, first-visit basis).
 
     When an episode ends, the selector's :meth:`~GoalSelector.episode_end` receives its intrinsic success
-    (the cutoff mechanism learns from it). Evaluation envs simply do without this transform.
+    (the cutoff mechanism learns from it), its first observation and its behavioural goal (GoalDisc learns
+    from those). Only the envs being reset (the ``"_reset"`` mask of a partial reset) get a new goal; the
+    others keep theirs. Evaluation envs simply do without this transform.
 
     Args:
         selector: the SELECT function.
@@ -86,30 +88,37 @@ class GoalSelectionTransform(Transform):
         self.success_key = success_key
         self.done_key = done_key
         self.success_reward = success_reward
+        self._start_observation: torch.Tensor | None = None
 
     # -- episode boundaries --------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         env_goal = tensordict_reset.get(self.goal_key)
         batch = tensordict_reset.batch_size
+        device = env_goal.device
+        # TransformedEnv._reset hands transforms only the reset and state entries of the input, so the
+        # previous goals and counters are not visible here: EnvBase.reset merges the rows that are not being
+        # reset back from its input afterwards. Only the "_reset" mask tells which envs start an episode.
         reset = _get_reset("_reset", tensordict) if tensordict is not None else None
         if reset is None or reset.shape != batch:
-            reset = torch.ones(batch, dtype=torch.bool, device=env_goal.device)
+            reset = torch.ones(batch, dtype=torch.bool, device=device)
         previous = tensordict.get(self.goal_key, None) if tensordict is not None else None
-        if previous is None or previous.shape != env_goal.shape:
-            previous, reset = env_goal, torch.ones(batch, dtype=torch.bool, device=env_goal.device)
+        goal = (
+            previous.clone()
+            if previous is not None and previous.shape == env_goal.shape
+            else env_goal.clone()
+        )
         rows = reset.nonzero(as_tuple=True)
-        goal = previous.clone()
+        observation = tensordict_reset.get(self.observation_key)
         if rows[0].numel():
             chosen = self.selector.select(
-                tensordict_reset.get(self.observation_key)[rows],
-                env_goal[rows],
-                tensordict_reset.get(self.achieved_goal_key)[rows],
+                observation[rows], env_goal[rows], tensordict_reset.get(self.achieved_goal_key)[rows]
             )
-            goal[rows] = chosen.to(goal.dtype)
+            goal[rows] = chosen.to(device=goal.device, dtype=goal.dtype)
+            self._remember_start(observation, rows, batch)
         tensordict_reset.set(self.env_goal_key, env_goal)
         tensordict_reset.set(self.goal_key, goal)
-        zero_count = torch.zeros(*batch, 1, dtype=torch.long, device=env_goal.device)
-        no = torch.zeros(*batch, 1, dtype=torch.bool, device=env_goal.device)
+        zero_count = torch.zeros(*batch, 1, dtype=torch.long, device=device)
+        no = torch.zeros(*batch, 1, dtype=torch.bool, device=device)
         keep = reset.logical_not().unsqueeze(-1)
         for key, blank in ((self.count_key, zero_count), (self.success_key, no), (self.reached_key, no)):
             old = tensordict.get(key, None) if tensordict is not None else None
@@ -118,12 +127,21 @@ class GoalSelectionTransform(Transform):
             )
         return tensordict_reset
 
+    def _remember_start(self, observation: torch.Tensor, rows: tuple[torch.Tensor, ...], batch) -> None:
+        # The first observation of every running episode, handed to the selector when the episode ends
+        # (GoalDisc learns D(s0, g)). Kept here rather than in the tensordict so that the replay buffer does
+        # not store a second copy of the observation with every transition.
+        start = self._start_observation
+        if start is None or start.shape != observation.shape or start.device != observation.device:
+            start = self._start_observation = observation.detach().clone()
+        start[rows] = observation[rows].detach()
+
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         goal = tensordict.get(self.goal_key)
         next_tensordict.set(self.env_goal_key, next_tensordict.get(self.goal_key))
         next_tensordict.set(self.goal_key, goal)
         reward = self.reward_fn(next_tensordict.get(self.achieved_goal_key), goal)
-        reached = (reward >= self.success_reward).reshape(*goal.shape[:-1], 1)
+        reached = (reward.to(goal.device) >= self.success_reward).reshape(*goal.shape[:-1], 1)
         count = tensordict.get(self.count_key) + reached.long()
         success = tensordict.get(self.success_key) | reached
         next_tensordict.set(self.reached_key, reached)
@@ -131,7 +149,13 @@ class GoalSelectionTransform(Transform):
         next_tensordict.set(self.success_key, success)
         done = next_tensordict.get(self.done_key, None)
         if done is not None and bool(done.any()):
-            self.selector.episode_end(success[done.reshape(success.shape)])
+            ended = done.reshape(success.shape[:-1])
+            start = self._start_observation
+            self.selector.episode_end(
+                success[ended].reshape(-1),
+                start_observation=None if start is None or start.shape[:-1] != ended.shape else start[ended],
+                behavioural_goal=goal[ended],
+            )
         return next_tensordict
 
     # -- specs ---------------------------------------------------------------------------------------------

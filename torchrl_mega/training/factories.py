@@ -117,6 +117,7 @@ def make_replay(cfg: DictConfig, reward_fn) -> TensorDictReplayBuffer:
     except ValueError as err:
         raise ConfigError(str(err)) from None
     size = cfg.train.buffer_size or cfg.train.total_steps + cfg.env.max_episode_steps * cfg.train.num_envs
+    # (when the run outgrows it, the oldest episodes are overwritten)
     sampler = RFAABSampler(
         ratios,
         reward_fn,

@@ -12,27 +12,28 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_mega.training.checkpoint import MissingCheckpointError, find_checkpoint
 
 
-def setup_run(cfg: DictConfig, output_dir: Path) -> tuple[DictConfig, Path, Path | None]:
+def setup_run(
+    cfg: DictConfig, output_dir: Path, overrides: list[str] | None = None
+) -> tuple[DictConfig, Path, Path | None]:
     """Returns ``(config, run directory, checkpoint to resume or None)`` and seeds everything.
 
     With ``resume=<run dir>`` the run continues in its own directory with the configuration it was started
-    with (read from ``<run dir>/.hydra/config.yaml``); other overrides of the resuming command are ignored,
-    except ``train.total_steps`` which may be raised to train longer.
+    with (stored in its checkpoint); other overrides of the resuming command are ignored,
+    except an explicit ``train.total_steps=...`` (e.g. to train longer).
     """
     resume_from = None
     run_dir = Path(output_dir)
     if cfg.get("resume"):
         run_dir = Path(str(cfg.resume)).expanduser().resolve()
         resume_from = find_checkpoint(run_dir)
-        saved = run_dir / ".hydra" / "config.yaml"
-        if not saved.exists():
-            raise MissingCheckpointError(
-                f"resume={run_dir}: no .hydra/config.yaml, so the run cannot be rebuilt"
-            )
         total = cfg.train.total_steps
-        cfg = OmegaConf.load(saved)
-        cfg.train.total_steps = max(cfg.train.total_steps, total)
+        # the checkpoint holds the resolved configuration the run was built with (buffer size included)
+        cfg = OmegaConf.create(torch.load(resume_from / "state.pt", weights_only=False)["config"])
+        if any(o.startswith("train.total_steps=") for o in overrides or []):
+            cfg.train.total_steps = total
         cfg.resume = str(run_dir)
+    elif cfg.train.buffer_size is None:  # the paper's buffer is unbounded: make the whole run fit
+        cfg.train.buffer_size = int(cfg.train.total_steps + cfg.env.max_episode_steps * cfg.train.num_envs)
     if cfg.get("torch_threads"):
         torch.set_num_threads(int(cfg.torch_threads))
     random.seed(cfg.seed)

@@ -1,0 +1,92 @@
+"""RNDDensity: familiar (dense) goals score above novel (sparse) ones; frozen target; checkpointing."""
+
+import io
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_mega.density import RNDDensity
+
+torch.set_num_threads(1)
+
+DENSE, SPARSE = torch.tensor([0.0, 0.0]), torch.tensor([4.0, 4.0])
+
+
+def dense_sparse_mixture(n: int, generator: torch.Generator) -> torch.Tensor:
+    """90% of the mass in a tight Gaussian at (0, 0), 10% in a broad one at (4, 4)."""
+    dense = torch.rand(n, generator=generator) < 0.9
+    tight = DENSE + 0.3 * torch.randn(n, 2, generator=generator)
+    broad = SPARSE + 1.5 * torch.randn(n, 2, generator=generator)
+    return torch.where(dense[:, None], tight, broad)
+
+
+def test_dense_points_score_above_sparse_points():
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(1)
+    rnd = RNDDensity(2)
+    held_out = dense_sparse_mixture(2000, g)
+    rnd.fit(dense_sparse_mixture(256, g))
+    error_before = float(-rnd.log_prob(held_out).mean())
+    for _ in range(200):
+        metrics = rnd.fit(dense_sparse_mixture(256, g))
+    assert set(metrics) == {"loss"}
+    scores = rnd.log_prob(held_out)
+    assert (scores <= 0).all()  # a negative squared error
+    assert float(-scores.mean()) < 0.5 * error_before
+    is_dense = (held_out - DENSE).norm(dim=1) < 0.6
+    assert scores[is_dense].mean() > 2.0 * scores[~is_dense].mean()  # errors: dense < half of sparse
+    points = rnd.log_prob(torch.stack([DENSE, SPARSE, SPARSE + 6.0]))
+    assert points[0] > points[1] > points[2], points
+
+
+def test_paper_architecture_and_frozen_target():
+    rnd = RNDDensity(3)
+    for net in (rnd.target, rnd.predictor):
+        linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+        assert [m.out_features for m in linears] == [256, 256, 128]
+        assert sum(isinstance(m, torch.nn.GELU) for m in net) == 2
+    assert isinstance(rnd.optimizer, torch.optim.SGD)
+    group = rnd.optimizer.param_groups[0]
+    assert group["lr"] == 0.1 and group["weight_decay"] == 1e-5
+    target_before = [p.clone() for p in rnd.target.parameters()]
+    predictor_before = [p.clone() for p in rnd.predictor.parameters()]
+    rnd.fit(torch.randn(256, 3))
+    for p, before in zip(rnd.target.parameters(), target_before, strict=True):
+        assert torch.equal(p, before) and not p.requires_grad
+    assert any(
+        not torch.equal(p, b) for p, b in zip(rnd.predictor.parameters(), predictor_before, strict=True)
+    )
+
+
+def test_state_dict_round_trip_into_fresh_model():
+    torch.manual_seed(2)
+    rnd = RNDDensity(2, hidden_features=(32, 32), out_features=16)
+    g = torch.Generator().manual_seed(3)
+    for _ in range(3):
+        rnd.fit(dense_sparse_mixture(256, g))
+    buffer = io.BytesIO()
+    torch.save(rnd.state_dict(), buffer)
+    buffer.seek(0)
+    torch.manual_seed(7)  # a different random target network
+    fresh = RNDDensity(2, hidden_features=(32, 32), out_features=16)
+    q = dense_sparse_mixture(40, g)
+    with pytest.raises(RuntimeError, match="fitted"):
+        fresh.log_prob(q)
+    fresh.load_state_dict(torch.load(buffer, weights_only=True))
+    torch.testing.assert_close(fresh.log_prob(q), rnd.log_prob(q), rtol=0, atol=0)
+    batch = dense_sparse_mixture(256, g)
+    rnd.fit(batch)
+    fresh.fit(batch)
+    torch.testing.assert_close(fresh.log_prob(q), rnd.log_prob(q), rtol=0, atol=0)
+
+
+def test_tensordict_and_dtypes():
+    rnd = RNDDensity(2, hidden_features=(16, 16), in_keys=["goal"], out_keys=["novelty"])
+    rnd.fit(torch.randn(64, 2, dtype=torch.float64))  # float64 input into float32 networks
+    td = rnd(TensorDict(goal=torch.randn(5, 2), batch_size=[5]))
+    assert td["novelty"].shape == (5,) and td["novelty"].dtype == torch.float32
+    rnd.double()
+    assert rnd.log_prob(torch.randn(3, 2, dtype=torch.float64)).dtype == torch.float64
+    entropy = rnd.entropy(torch.randn(100, 2, dtype=torch.float64))
+    assert entropy.ndim == 0 and float(entropy) >= 0  # the mean prediction error

@@ -1,0 +1,125 @@
+"""End to end: train.py runs, errors are one line, checkpoints resume, sweeps launch."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = [
+    "env=fetch_reach",
+    "agent.hidden=[16]",
+    "train.num_envs=2",
+    "train.batch_size=32",
+    "train.min_buffer=100",
+    "train.random_steps=100",
+    "train.eval_envs=5",
+    "train.eval_episodes=5",
+    "train.eval_every=200",
+    "train.log_every=100",
+    "train.progress=false",
+    "torch_threads=1",
+]
+
+
+def run(args, cwd, timeout=240, check=True):
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": "0"}
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(proc.stdout[-3000:] + proc.stderr[-3000:])
+    return proc
+
+
+def test_short_run_writes_logs_and_checkpoint(tmp_path):
+    proc = run([*TINY, "train.total_steps=300", f"hydra.run.dir={tmp_path}/run"], tmp_path)
+    assert "done: fetch_reach / env / ddpg, 300 env steps" in proc.stdout
+    scalars = tmp_path / "run" / "logs" / "scalars"
+    for name in ("test_success", "loss_critic", "q_pred", "env_steps_per_s", "train_success"):
+        assert (scalars / f"{name}.csv").exists(), name
+    state = torch.load(tmp_path / "run" / "checkpoint" / "state.pt", weights_only=False)
+    # the first two 50-step episodes are stored at env step 100 (min_buffer): one step per env step from the
+    # batch that brought them, i.e. 2 * 101 batches of 2 env steps
+    assert state["progress"]["env_steps"] == 300 and state["progress"]["optim_steps"] == 202
+
+
+@pytest.mark.parametrize(
+    "arg,needle",
+    [
+        ("relabel=rfaab_1_4_3", "relabel='rfaab_1_4_3' is not a relabeling strategy"),
+        ("env=no_such_env", "unknown env 'no_such_env'"),
+        ("agent=sac", "unknown agent 'sac'"),
+        ("resume=/no/such/run", "resume=/no/such/run: no such run directory"),
+        ("env.id=NoSuchEnv-v0", "cannot make env 'NoSuchEnv-v0'"),
+        ("selector=nope", "unknown selector 'nope'"),
+    ],
+)
+def test_bad_input_gets_one_clear_line(tmp_path, arg, needle):
+    proc = run([*TINY, "train.total_steps=100", arg, f"hydra.run.dir={tmp_path}/run"], tmp_path, check=False)
+    assert proc.returncode != 0
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and needle in lines[0], proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+
+
+def test_kill_and_resume_loses_nothing(tmp_path):
+    run_dir = tmp_path / "run"
+    args = [*TINY, "train.total_steps=100000", "train.checkpoint_every=200", f"hydra.run.dir={run_dir}"]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    state_file = run_dir / "checkpoint" / "state.pt"
+    deadline = time.time() + 200
+    try:
+        while time.time() < deadline:
+            if state_file.exists():
+                state = torch.load(state_file, weights_only=False)
+                if state["progress"]["env_steps"] >= 400:
+                    break
+            time.sleep(1)
+        else:
+            pytest.fail("no checkpoint at 400 steps in time")
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    saved = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False)
+    steps = saved["progress"]["env_steps"]
+    # the resumed run restores exactly the saved state (checked by the test hook below), then trains on
+    resumed = run([f"resume={run_dir}", f"train.total_steps={steps + 100}"], tmp_path)
+    assert f"done: fetch_reach / env / ddpg, {steps + 100} env steps" in resumed.stdout
+    final = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False)
+    assert final["progress"]["optim_steps"] == saved["progress"]["optim_steps"] + 100
+    assert final["progress"]["episodes"] >= saved["progress"]["episodes"] + 2
+    assert int(final["agent"]["modules"]["optim_steps"]) == int(saved["agent"]["modules"]["optim_steps"]) + 100
+
+
+def test_non_finite_loss_stops_with_one_line_and_keeps_last_checkpoint(tmp_path):
+    run_dir = tmp_path / "run"
+    args = [*TINY, "train.total_steps=1000", "train.min_buffer=200", "train.checkpoint_every=100",
+            "agent.lr=1e30", "agent.grad_clip=null", "agent.clip_target=false", f"hydra.run.dir={run_dir}"]
+    proc = run(args, tmp_path, check=False)
+    assert proc.returncode == 3
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and "non-finite loss" in lines[0] and "last good checkpoint is kept" in lines[0]
+    state = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False)
+    # optimisation starts at 200 stored transitions and fails at once: the checkpoint of step 100 survives
+    assert state["progress"]["env_steps"] == 100 and state["progress"]["optim_steps"] == 0
+    weights = [v for k, v in state["agent"]["modules"].items() if k.endswith("weight")]
+    assert weights and all(torch.isfinite(w).all() for w in weights)
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_multirun_sweep(tmp_path, launcher):
+    args = ["-m", *TINY, "seed=0,1", "agent=ddpg,td3", "train.total_steps=150", f"hydra/launcher={launcher}",
+            f"hydra.sweep.dir={tmp_path}/sweep"]
+    if launcher == "joblib":
+        args.append("hydra.launcher.n_jobs=2")
+    proc = run(args, tmp_path, timeout=400)
+    assert proc.stdout.count("done: fetch_reach") == 4, proc.stdout[-2000:]
+    assert len(list((tmp_path / "sweep").glob("*/checkpoint/state.pt"))) == 4

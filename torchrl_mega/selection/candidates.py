@@ -1,0 +1,150 @@
+"""Reading goals out of the replay buffer: the one place that touches the storage's tensors.
+
+Every selector draws its goal candidates, and every density model its fitting sample, uniformly with
+replacement from the goals of all stored transitions (method details, "Goal selection"). The stored
+achieved goal of a transition is ``("next", "achieved_goal")``, the goal reached by it.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import NestedKey
+from tensordict.utils import unravel_key
+from torchrl.data import ReplayBuffer
+from torchrl.data.replay_buffers.storages import TensorStorage
+
+NEXT_ACHIEVED_KEY: NestedKey = ("next", "achieved_goal")
+BEHAVIOURAL_GOAL_KEY: NestedKey = "desired_goal"
+ENV_GOAL_KEY: NestedKey = "env_goal"
+
+__all__ = [
+    "BEHAVIOURAL_GOAL_KEY",
+    "ENV_GOAL_KEY",
+    "NEXT_ACHIEVED_KEY",
+    "num_stored",
+    "sample_candidates",
+    "sample_stored",
+    "stored",
+    "stored_index",
+]
+
+
+def num_stored(replay: ReplayBuffer) -> int:
+    """Number of transitions in the buffer's storage (0 before the first write)."""
+    return len(replay)
+
+
+def stored(replay: ReplayBuffer, key: NestedKey = NEXT_ACHIEVED_KEY) -> torch.Tensor:
+    """A view ``[len(replay), ...]`` of one entry of every stored transition (no copy).
+
+    Args:
+        replay: a replay buffer over a tensor storage (``LazyTensorStorage`` / ``LazyMemmapStorage``).
+        key: the entry, e.g. ``("next", "achieved_goal")`` (default), ``"desired_goal"`` (the behavioural
+            goals) or ``"env_goal"`` (the environment's desired goals).
+
+    Raises:
+        TypeError: the storage is not a tensor storage.
+        RuntimeError: the buffer is empty.
+        KeyError: the transitions have no such entry.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.arange(8.0).reshape(4, 2)}, [4]))
+        >>> stored(rb).shape
+        torch.Size([4, 2])
+    """
+    storage = replay.storage
+    if not isinstance(storage, TensorStorage):
+        raise TypeError(
+            f"goal sampling needs a tensor storage (LazyTensorStorage, LazyMemmapStorage), got "
+            f"{type(storage).__name__}"
+        )
+    n = len(replay)
+    if n == 0:
+        raise RuntimeError("the replay buffer is empty: no stored goals to sample")
+    data = storage._storage
+    key = unravel_key(key)
+    if key not in data.keys(True, True):
+        raise KeyError(f"the stored transitions have no entry {key!r}")
+    return data.get(key)[:n]
+
+
+def stored_index(
+    replay: ReplayBuffer, num: int | tuple[int, ...], device: torch.device | str | None = None
+) -> torch.Tensor:
+    """Indices of ``num`` stored transitions drawn uniformly with replacement (shape ``num``)."""
+    n = len(replay)
+    if n == 0:
+        raise RuntimeError("the replay buffer is empty: no stored goals to sample")
+    shape = (num,) if isinstance(num, int) else tuple(num)
+    data = replay.storage._storage
+    if device is None:
+        device = data.device if data.device is not None else "cpu"
+    return torch.randint(n, shape, device=device)
+
+
+def sample_stored(
+    replay: ReplayBuffer,
+    num: int | tuple[int, ...],
+    keys: NestedKey | tuple[NestedKey, ...] = NEXT_ACHIEVED_KEY,
+    device: torch.device | str | None = None,
+) -> torch.Tensor | tuple[torch.Tensor, ...]:
+    """Entries of ``num`` stored transitions drawn uniformly with replacement.
+
+    With several ``keys`` all entries come from the same transitions (e.g. behavioural and achieved goal
+    pairs), returned as a tuple in the order of ``keys``.
+
+    Args:
+        replay: a replay buffer over a tensor storage.
+        num: number of draws, or a shape (e.g. ``(envs, candidates)``).
+        keys: one nested key, or a tuple of several. A tuple of strings such as ``("next", "achieved_goal")``
+            is one nested key; pass several keys as a tuple of keys, e.g. ``(("next", "achieved_goal"),
+            ("desired_goal",))``, or a list.
+        device: device of the result. Defaults to the storage's.
+
+    Returns:
+        ``[*shape, ...]`` tensors.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+        >>> ag = torch.arange(8.0).reshape(4, 2)
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): ag, "desired_goal": ag + 1}, [4]))
+        >>> a, g = sample_stored(rb, (3, 5), [("next", "achieved_goal"), "desired_goal"])
+        >>> a.shape, bool((g == a + 1).all())
+        (torch.Size([3, 5, 2]), True)
+    """
+    single = isinstance(keys, str) or (isinstance(keys, tuple) and all(isinstance(k, str) for k in keys))
+    key_list = [keys] if single else list(keys)
+    values = [stored(replay, k) for k in key_list]
+    index = stored_index(replay, num, device=values[0].device)
+    out = tuple(v[index].to(device) if device is not None else v[index] for v in values)
+    return out[0] if single else out
+
+
+def sample_candidates(
+    replay: ReplayBuffer,
+    num_envs: int,
+    num_candidates: int = 100,
+    key: NestedKey = NEXT_ACHIEVED_KEY,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    """``num_candidates`` goal candidates for each of ``num_envs`` envs: ``[num_envs, num_candidates, G]``.
+
+    Each env gets its own independent draw, uniform with replacement over all stored achieved goals.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.randn(4, 2)}, [4]))
+        >>> sample_candidates(rb, 3, 100).shape
+        torch.Size([3, 100, 2])
+    """
+    return sample_stored(replay, (num_envs, num_candidates), key, device=device)

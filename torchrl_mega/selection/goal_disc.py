@@ -1,0 +1,222 @@
+"""GoalDisc baseline (appendix C, "Goal Selection and Baselines" 3): goals of intermediate difficulty.
+
+Florensa et al. (2018)'s GOID criterion adapted to MEGA's setting: a discriminator ``D(s0, g)`` predicts
+whether an episode starting in ``s0`` achieves behavioural goal ``g`` at some step; the candidate whose
+prediction is closest to 0.5 is pursued.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import NestedKey
+from torch import nn
+from torchrl.data import ReplayBuffer
+
+from torchrl_mega.agent.networks import make_mlp
+from torchrl_mega.selection.candidates import NEXT_ACHIEVED_KEY
+from torchrl_mega.selection.cutoff import QCutoff
+from torchrl_mega.selection.selectors import Candidates, CandidateSelector, masked_argmin, module_device
+
+__all__ = ["GoalDiscSelector", "critic_architecture"]
+
+
+def critic_architecture(agent: nn.Module) -> tuple[tuple[int, ...], bool]:
+    """``(hidden widths, layer_norm)`` of a :class:`~torchrl_mega.agent.GoalConditionedAgent`'s critic."""
+    critic = agent.__dict__.get("critic")
+    net = getattr(getattr(critic, "module", critic), "net", None)
+    if not isinstance(net, nn.Sequential):
+        raise ValueError("cannot read the critic's architecture: pass hidden= and layer_norm= explicitly")
+    linears = [m for m in net if isinstance(m, nn.Linear)]
+    return tuple(m.out_features for m in linears[:-1]), any(isinstance(m, nn.LayerNorm) for m in net)
+
+
+class GoalDiscSelector(CandidateSelector):
+    """The candidate of most intermediate predicted difficulty: ``argmin |D(s0, g) - 0.5|``; no cutoff.
+
+    ``D = sigmoid(MLP(normalise(concat(s0, g))))`` with the critic's architecture (hidden widths, LayerNorm,
+    GELU, orthogonal init) and the agent's observation/goal normaliser (the inputs the critic sees). It learns
+    from finished training episodes, handed over by the goal-selection transform through
+    :meth:`episode_end` (start observation, behavioural goal, intrinsic success), kept in a ring of the
+    ``history`` (200) most recent. Every ``train_every`` (250) optimisation steps it takes ``train_steps``
+    (1) Adam steps of binary cross entropy on ``batch_size`` (100) episodes drawn without replacement from
+    that ring.
+
+    The paper uses no cutoff with GoalDisc (pass ``cutoff=None``, the default); one can be given for the
+    ablation.
+
+    The network, the Adam state and the episode ring are in the ``state_dict``.
+
+    Args:
+        replay: the replay buffer (candidates).
+        agent: the agent (normaliser and critic architecture; Q-values if a cutoff is given).
+
+    Keyword Args:
+        obs_dim, goal_dim: input sizes.
+        hidden, layer_norm: the network's architecture (default: the critic's).
+        train_every: optimisation steps between trainings. Defaults to 250.
+        batch_size: episodes per training batch. Defaults to 100.
+        history: most recent episodes kept. Defaults to 200.
+        train_steps: Adam steps per training. Defaults to 1.
+        lr: Adam learning rate. Defaults to 1e-3.
+        cutoff: optional :class:`QCutoff`.
+        num_candidates: ``N``. Defaults to 100.
+        normalizer: the input normaliser (default: ``agent.normalizer``; ``None`` without an agent).
+
+    Example:
+        >>> import torch
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+        >>> disc = GoalDiscSelector(rb, obs_dim=2, goal_dim=2, hidden=(32, 32), layer_norm=True)
+        >>> disc.episode_end(torch.tensor([True, False]), torch.zeros(2, 2), torch.ones(2, 2))
+        >>> loss = disc.train_discriminator()
+        >>> disc.predict(torch.zeros(3, 2), torch.ones(3, 2)).shape
+        torch.Size([3])
+    """
+
+    _mean_metrics = ("goal_disc_prediction",)
+
+    def __init__(
+        self,
+        replay: ReplayBuffer,
+        agent: nn.Module | None = None,
+        *,
+        obs_dim: int,
+        goal_dim: int,
+        hidden: Sequence[int] | None = None,
+        layer_norm: bool | None = None,
+        train_every: int = 250,
+        batch_size: int = 100,
+        history: int = 200,
+        train_steps: int = 1,
+        lr: float = 1e-3,
+        cutoff: QCutoff | None = None,
+        num_candidates: int = 100,
+        candidate_key: NestedKey = NEXT_ACHIEVED_KEY,
+        normalizer: nn.Module | None = None,
+    ) -> None:
+        super().__init__(
+            replay, agent, cutoff=cutoff, num_candidates=num_candidates, candidate_key=candidate_key
+        )
+        if min(train_every, batch_size, history, train_steps) < 1:
+            raise ValueError("train_every, batch_size, history and train_steps must be positive")
+        if hidden is None or layer_norm is None:
+            if agent is None:
+                raise ValueError("GoalDiscSelector needs the agent or an explicit hidden= and layer_norm=")
+            arch_hidden, arch_norm = critic_architecture(agent)
+            hidden = arch_hidden if hidden is None else hidden
+            layer_norm = arch_norm if layer_norm is None else layer_norm
+        if normalizer is None and agent is not None:
+            normalizer = getattr(agent, "normalizer", None)
+        self.__dict__["normalizer"] = normalizer  # the agent's, referenced (saved with the agent)
+        self.obs_dim, self.goal_dim = int(obs_dim), int(goal_dim)
+        self.train_every = int(train_every)
+        self.batch_size = int(batch_size)
+        self.history = int(history)
+        self.train_steps = int(train_steps)
+        device = module_device(agent)
+        self.discriminator = make_mlp(
+            self.obs_dim + self.goal_dim, 1, hidden=tuple(hidden), layer_norm=bool(layer_norm)
+        ).to(device)
+        self.optimizer = torch.optim.Adam(self.discriminator.parameters(), lr=lr)
+        self.register_buffer("_start", torch.zeros(self.history, self.obs_dim, device=device))
+        self.register_buffer("_goal", torch.zeros(self.history, self.goal_dim, device=device))
+        self.register_buffer("_success", torch.zeros(self.history, device=device))
+        self.register_buffer("_written", torch.zeros((), dtype=torch.long))
+        self.register_buffer("trainings", torch.zeros((), dtype=torch.long))
+        self.last_loss = float("nan")
+
+    @property
+    def device(self) -> torch.device:
+        return self._start.device
+
+    @property
+    def num_episodes(self) -> int:
+        """Episodes in the ring (at most ``history``)."""
+        return min(int(self._written), self.history)
+
+    # -- the discriminator -----------------------------------------------------------------------------
+    def logits(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """``[...]`` logits of ``D(s0, g)`` for ``observation [..., obs]`` and ``goal [..., G]``."""
+        x = torch.cat([observation, goal], -1).to(self.device)
+        normalizer = self.__dict__["normalizer"]
+        if normalizer is not None:
+            x = normalizer(x)
+        return self.discriminator(x).squeeze(-1)
+
+    @torch.no_grad()
+    def predict(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Predicted probability that an episode from ``observation`` achieves ``goal``: ``[...]``."""
+        return torch.sigmoid(self.logits(observation, goal))
+
+    @torch.no_grad()
+    def _record(self, start: torch.Tensor, goal: torch.Tensor, success: torch.Tensor) -> None:
+        for i in range(start.shape[0]):
+            slot = int(self._written) % self.history
+            self._start[slot] = start[i].to(self.device)
+            self._goal[slot] = goal[i].to(self.device)
+            self._success[slot] = float(success[i])
+            self._written += 1
+
+    def train_discriminator(self) -> float | None:
+        """``train_steps`` BCE steps on ``batch_size`` of the most recent episodes; returns the last loss."""
+        size = self.num_episodes
+        if size == 0:
+            return None
+        loss = None
+        for _ in range(self.train_steps):
+            index = torch.randperm(size, device=self.device)[: self.batch_size]
+            logits = self.logits(self._start[index], self._goal[index])
+            loss = nn.functional.binary_cross_entropy_with_logits(logits, self._success[index])
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+        self.trainings += 1
+        self.last_loss = float(loss.detach())
+        return self.last_loss
+
+    # -- GoalSelector ----------------------------------------------------------------------------------
+    def episode_end(
+        self,
+        intrinsic_success: torch.Tensor,
+        start_observation: torch.Tensor | None = None,
+        behavioural_goal: torch.Tensor | None = None,
+    ) -> None:
+        super().episode_end(intrinsic_success, start_observation, behavioural_goal)
+        if start_observation is None or behavioural_goal is None:
+            raise ValueError(
+                "GoalDiscSelector learns from the start observation and behavioural goal of each finished "
+                "episode: call episode_end(success, start_observation, behavioural_goal) (the "
+                "GoalSelectionTransform does)"
+            )
+        self._record(start_observation, behavioural_goal, intrinsic_success.reshape(-1))
+
+    def optimization_step(self, step: int) -> None:
+        super().optimization_step(step)
+        if step % self.train_every == 0:
+            self.train_discriminator()
+
+    def _choose(self, ctx: Candidates) -> torch.Tensor:
+        n, num = ctx.goals.shape[:2]
+        obs = ctx.observation.unsqueeze(1).expand(n, num, ctx.observation.shape[-1])
+        prediction = self.predict(obs, ctx.goals)
+        ctx.extra["prediction"] = prediction
+        index = masked_argmin((prediction - 0.5).abs(), ctx.valid)
+        self._mean("goal_disc_prediction", prediction.gather(1, index[:, None]))
+        return index
+
+    def metrics(self) -> dict[str, float]:
+        out = super().metrics()
+        out["goal_disc_trainings"] = float(self.trainings)
+        if self.last_loss == self.last_loss:
+            out["goal_disc_loss"] = self.last_loss
+        return out
+
+    # -- state: the optimiser rides along in _extra_state ----------------------------------------------
+    def get_extra_state(self) -> dict[str, Any]:
+        return {"optimizer": self.optimizer.state_dict()}
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])

@@ -1,0 +1,446 @@
+"""Candidate-based goal selectors: MEGA and the paper's Diverse, Achieved and MinQ baselines.
+
+All follow Algorithm 2's MEGA_SELECT with a different line (*): draw ``N`` candidates from the stored achieved
+goals (per env), drop those the cutoff calls unachievable, then score what is left. OMEGA, GoalDisc and the
+entropy-gain selector build on the same :class:`CandidateSelector` (``omega.py``, ``goal_disc.py``,
+``entropy_gain.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import torch
+from tensordict import NestedKey
+from torch import nn
+from torchrl.data import ReplayBuffer
+
+from torchrl_mega.density import DensityModel, KDEDensity, OnlineDensityModel
+from torchrl_mega.selection.base import GoalSelector
+from torchrl_mega.selection.candidates import NEXT_ACHIEVED_KEY, num_stored, sample_candidates, sample_stored
+from torchrl_mega.selection.cutoff import QCutoff, pick_with_validity
+
+__all__ = [
+    "AchievedSelector",
+    "CandidateSelector",
+    "Candidates",
+    "DiverseSelector",
+    "MEGASelector",
+    "MinQSelector",
+    "ReplayDensity",
+    "masked_argmax",
+    "masked_argmin",
+    "masked_sample",
+]
+
+
+def module_device(module: nn.Module | None, default: torch.device | str = "cpu") -> torch.device:
+    """Device of a module's first parameter or buffer (``default`` when it has none)."""
+    if module is not None:
+        for t in module.parameters():
+            return t.device
+        for t in module.buffers():
+            return t.device
+    return torch.device(default)
+
+
+# -- the density model paired with its refit cadence ------------------------------------------------------
+class ReplayDensity(nn.Module):
+    """A density model over stored goals together with how it is refitted from the buffer.
+
+    The cadence belongs to the pairing of model and data (appendix C, "Density Modeling"): the KDE is refitted
+    at every optimisation step on 10,000 stored achieved goals, the flow takes one Adam step on 1,000 samples
+    every 2 optimisation steps, RND one SGD step on 256 samples every step. Every ``entropy_every`` fits, the
+    achieved-goal entropy ``-mean(log p)`` is estimated on ``entropy_samples`` fresh buffer samples (for
+    logging; for RND it is the mean prediction error, not an entropy).
+
+    The model (and the fit counter and last entropy) is in the ``state_dict``; the buffer is only referenced.
+
+    Args:
+        model: a :class:`~torchrl_mega.density.DensityModel`.
+        replay: the replay buffer whose goals are modelled.
+
+    Keyword Args:
+        key: the stored entry modelled. Defaults to ``("next", "achieved_goal")``.
+        fit_every: optimisation steps between fits (KDE 1, flow 2, RND 1).
+        fit_samples: samples per fit (KDE 10,000, flow 1,000, RND 256), drawn uniformly with replacement.
+        entropy_every: fits between entropy estimates. Defaults to 250.
+        entropy_samples: samples of an entropy estimate. Defaults to 500.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.randn(50, 2)}, [50]))
+        >>> density = ReplayDensity(KDEDensity(), rb, fit_every=1, fit_samples=1000)
+        >>> density.maybe_fit(step=1), density.log_prob(torch.zeros(3, 2)).shape
+        (True, torch.Size([3]))
+    """
+
+    def __init__(
+        self,
+        model: DensityModel,
+        replay: ReplayBuffer,
+        *,
+        key: NestedKey = NEXT_ACHIEVED_KEY,
+        fit_every: int = 1,
+        fit_samples: int = 10_000,
+        entropy_every: int = 250,
+        entropy_samples: int = 500,
+    ) -> None:
+        super().__init__()
+        if fit_every < 1 or fit_samples < 1:
+            raise ValueError(f"fit_every and fit_samples must be positive, got {fit_every}, {fit_samples}")
+        self.model = model
+        self.replay = replay
+        self.key = key
+        self.fit_every = int(fit_every)
+        self.fit_samples = int(fit_samples)
+        self.entropy_every = int(entropy_every)
+        self.entropy_samples = int(entropy_samples)
+        self.register_buffer("fits", torch.zeros((), dtype=torch.long))
+        self.register_buffer("entropy", torch.tensor(float("nan"), dtype=torch.float64))
+        self.last_fit: dict[str, float] = {}
+
+    @property
+    def device(self) -> torch.device:
+        return module_device(self.model)
+
+    @property
+    def fitted(self) -> bool:
+        return bool(self.model.fitted)
+
+    def maybe_fit(self, step: int) -> bool:
+        """Refits if ``step`` is on the cadence and the buffer holds data; returns whether it did."""
+        if step % self.fit_every or num_stored(self.replay) == 0:
+            return False
+        self.fit()
+        return True
+
+    def fit(self) -> dict[str, float]:
+        """One fit on ``fit_samples`` fresh buffer samples (and the periodic entropy estimate)."""
+        samples = sample_stored(self.replay, self.fit_samples, self.key, device=self.device)
+        self.last_fit = self.model.fit(samples)
+        self.fits += 1
+        if self.entropy_every > 0 and int(self.fits) % self.entropy_every == 0:
+            fresh = sample_stored(self.replay, self.entropy_samples, self.key, device=self.device)
+            self.entropy.fill_(float(self.model.entropy(fresh)))
+        return self.last_fit
+
+    def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        """The model's log-density of goals ``[..., G]`` (on the model's device)."""
+        return self.model.log_prob(x.to(self.device))
+
+    def normalization(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``(mean, std)`` the model z-scores goals with, or ``None`` if it works on raw goals.
+
+        OMEGA's desired-goal KDE is fitted with these statistics, so that its log-density and the
+        achieved-goal model's live in the same space and their difference (the KL) is Jacobian free.
+        """
+        model = self.model
+        if isinstance(model, KDEDensity):
+            return (model.mean, model.std) if model.normalize and model.fitted else None
+        if isinstance(model, OnlineDensityModel) and model.normalize:
+            return model.input_stats.mean, model.input_stats.std
+        return None
+
+    def metrics(self) -> dict[str, float]:
+        out = {"density_fits": float(self.fits)}
+        if not math.isnan(float(self.entropy)):
+            out["ag_entropy"] = float(self.entropy)
+        for name, value in self.last_fit.items():
+            if name == "loss":
+                out["density_loss"] = float(value)
+        return out
+
+
+# -- choosing among valid candidates ----------------------------------------------------------------------
+def masked_argmin(scores: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Index of the lowest score among the valid entries of each row (``[n, N] -> [n]``)."""
+    return scores.masked_fill(~valid, math.inf).argmin(-1)
+
+
+def masked_argmax(scores: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Index of the highest score among the valid entries of each row (``[n, N] -> [n]``)."""
+    return scores.masked_fill(~valid, -math.inf).argmax(-1)
+
+
+def masked_sample(log_weights: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """One index per row drawn with probability ``softmax(log_weights)`` restricted to the valid entries.
+
+    Rows without a valid entry draw uniformly (the caller replaces those by the highest-Q candidate).
+
+    Example:
+        >>> import torch
+        >>> valid = torch.tensor([[False, True, False]])
+        >>> int(masked_sample(torch.zeros(1, 3), valid))
+        1
+    """
+    logits = log_weights.masked_fill(~valid, -math.inf)
+    logits = torch.where(valid.any(-1, keepdim=True), logits, torch.zeros_like(logits))
+    probs = torch.softmax(logits.double(), -1)
+    return torch.multinomial(probs, 1).squeeze(-1)
+
+
+@dataclass
+class Candidates:
+    """Everything known about one batch of selections (``n`` resetting envs, ``N`` candidates each).
+
+    ``extra`` holds selector-specific tensors (density, scores, discriminator outputs); after
+    :meth:`CandidateSelector.select` the selector's ``last`` attribute holds this object (for tests, debugging
+    and plots: it is not part of the state).
+    """
+
+    observation: torch.Tensor  # [n, obs]
+    desired_goal: torch.Tensor  # [n, G], the env's goals
+    achieved_goal: torch.Tensor  # [n, G], achieved at the first state
+    goals: torch.Tensor  # [n, N, G]
+    q: torch.Tensor | None  # [n, N]
+    valid: torch.Tensor  # [n, N]
+    extra_q: torch.Tensor | None = None  # [n, E] Q of the selector's extra goals (OMEGA: the env goal)
+    extra: dict[str, torch.Tensor] = field(default_factory=dict)
+    index: torch.Tensor | None = None  # [n] the chosen candidate
+    chosen: torch.Tensor | None = None  # [n, G] the returned goals
+
+
+class CandidateSelector(GoalSelector):
+    """Base of the candidate selectors: sampling, the Q cutoff, "all invalid -> highest Q", bookkeeping.
+
+    :meth:`select` draws ``num_candidates`` stored achieved goals per resetting env; if a cutoff is set, it
+    computes ``Q(s0, g, pi(s0, g))`` for all candidates of all envs in one batched call of the agent's critic
+    and marks candidates below the cutoff invalid. Subclasses implement :meth:`_choose` (the line (*) of
+    Algorithm 2), returning one index per env among the valid candidates; envs with no valid candidate take
+    their highest-Q one. With an empty buffer (the first episodes) the env's own goal is returned.
+
+    :meth:`optimization_step` refits the density model on its cadence; :meth:`episode_end` feeds the cutoff.
+    The agent and the buffer are referenced, not owned: the selector's ``state_dict`` holds only its own state
+    (density model, cutoff, and what subclasses add).
+
+    Args:
+        replay: the replay buffer (candidates are its stored ``("next", "achieved_goal")``).
+        agent: a :class:`~torchrl_mega.agent.GoalConditionedAgent` (for ``q_value``); may be ``None`` for a
+            selector that needs no Q-values (no cutoff, not MinQ).
+
+    Keyword Args:
+        density: a :class:`ReplayDensity` (MEGA, OMEGA, Diverse, entropy gain).
+        cutoff: a :class:`QCutoff`, or ``None`` to use every candidate (appendix D.4's ablation).
+        num_candidates: ``N``. Defaults to 100.
+        candidate_key: the stored entry candidates come from. Defaults to ``("next", "achieved_goal")``.
+    """
+
+    uses_q: ClassVar[bool] = False  # needs Q-values even without a cutoff (MinQ)
+    needs_density: ClassVar[bool] = False
+
+    def __init__(
+        self,
+        replay: ReplayBuffer,
+        agent: nn.Module | None = None,
+        *,
+        density: ReplayDensity | None = None,
+        cutoff: QCutoff | None = None,
+        num_candidates: int = 100,
+        candidate_key: NestedKey = NEXT_ACHIEVED_KEY,
+    ) -> None:
+        super().__init__()
+        if num_candidates < 1:
+            raise ValueError(f"num_candidates must be positive, got {num_candidates}")
+        if self.needs_density and density is None:
+            raise ValueError(f"{type(self).__name__} needs a density model (density=ReplayDensity(...))")
+        if (cutoff is not None or self.uses_q) and agent is None:
+            raise ValueError(f"{type(self).__name__} with Q-values (cutoff or MinQ) needs the agent")
+        self.replay = replay
+        self.__dict__["agent"] = agent  # referenced, not a submodule: its state is the agent's checkpoint
+        self.density = density
+        self.cutoff = cutoff
+        self.num_candidates = int(num_candidates)
+        self.candidate_key = candidate_key
+        self.last: Candidates | None = None
+        self._sums: dict[str, float] = defaultdict(float)
+
+    # -- interface -------------------------------------------------------------------------------------
+    @property
+    def device(self) -> torch.device:
+        if self.density is not None:
+            return self.density.device
+        return module_device(self.__dict__["agent"])
+
+    @torch.no_grad()
+    def select(
+        self, observation: torch.Tensor, desired_goal: torch.Tensor, achieved_goal: torch.Tensor
+    ) -> torch.Tensor:
+        n = observation.shape[0]
+        if n == 0 or num_stored(self.replay) == 0:
+            self._sums["env_goal_fallbacks"] += n
+            return desired_goal
+        device = self.device
+        observation = observation.to(device)
+        desired_goal = desired_goal.to(device)
+        goals = sample_candidates(self.replay, n, self.num_candidates, self.candidate_key, device=device)
+        q = extra_q = None
+        if self.cutoff is not None or self.uses_q:
+            extra = self._extra_goals(desired_goal)
+            q, extra_q = self._q_values(observation, goals, extra)
+        if self.cutoff is not None:
+            self.cutoff.observe(q)
+            valid = self.cutoff.valid(q)
+        else:
+            valid = torch.ones(goals.shape[:2], dtype=torch.bool, device=device)
+        ctx = Candidates(observation, desired_goal, achieved_goal.to(device), goals, q, valid, extra_q)
+        choice = self._choose(ctx)
+        index, none_valid = pick_with_validity(choice, valid, q)
+        ctx.index = index
+        ctx.chosen = goals[torch.arange(n, device=device), index]
+        ctx.chosen = self._finalize(ctx)
+        self.last = ctx
+        self._bookkeeping(ctx, none_valid)
+        return ctx.chosen
+
+    def optimization_step(self, step: int) -> None:
+        if self.density is not None:
+            self.density.maybe_fit(step)
+
+    def episode_end(
+        self,
+        intrinsic_success: torch.Tensor,
+        start_observation: torch.Tensor | None = None,
+        behavioural_goal: torch.Tensor | None = None,
+    ) -> None:
+        if self.cutoff is not None:
+            self.cutoff.record(intrinsic_success)
+
+    def metrics(self) -> dict[str, float]:
+        """Means since the last call (goal log-density, validity, Q of the chosen goals) and current state."""
+        out: dict[str, float] = {}
+        if self.cutoff is not None:
+            out.update(self.cutoff.metrics())
+        if self.density is not None:
+            out.update(self.density.metrics())
+        sums, self._sums = self._sums, defaultdict(float)
+        rows = sums.get("rows", 0.0)
+        if rows:
+            out["candidate_valid_fraction"] = sums["valid"] / rows
+            out["all_invalid_fraction"] = sums["all_invalid"] / rows
+            for name in ("goal_log_density", "goal_q", *self._mean_metrics):
+                if sums.get(f"{name}_rows"):
+                    out[name] = sums[name] / sums[f"{name}_rows"]
+        if sums.get("env_goal_fallbacks"):
+            out["env_goal_fallbacks"] = sums["env_goal_fallbacks"]
+        return out
+
+    # -- hooks for subclasses --------------------------------------------------------------------------
+    _mean_metrics: ClassVar[tuple[str, ...]] = ()
+
+    def _choose(self, ctx: Candidates) -> torch.Tensor:
+        """Index ``[n]`` of the chosen candidate of each env, among the valid ones (line (*))."""
+        raise NotImplementedError
+
+    def _extra_goals(self, desired_goal: torch.Tensor) -> torch.Tensor | None:
+        """Goals ``[n, E, G]`` whose Q-values are computed in the same batch as the candidates'."""
+        return None
+
+    def _finalize(self, ctx: Candidates) -> torch.Tensor:
+        """The returned goals ``[n, G]`` (OMEGA replaces some by the env's goal)."""
+        return ctx.chosen
+
+    def _mean(self, name: str, values: torch.Tensor) -> None:
+        self._sums[name] += float(values.sum())
+        self._sums[f"{name}_rows"] += values.numel()
+
+    # -- internals -------------------------------------------------------------------------------------
+    def _q_values(
+        self, observation: torch.Tensor, goals: torch.Tensor, extra: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        agent = self.__dict__["agent"]
+        n, num = goals.shape[:2]
+        all_goals = goals if extra is None else torch.cat([goals, extra.to(goals)], 1)
+        width = all_goals.shape[1]
+        obs = observation.unsqueeze(1).expand(n, width, observation.shape[-1])
+        agent_device = module_device(agent)
+        q = agent.q_value(
+            obs.reshape(n * width, -1).to(agent_device), all_goals.reshape(n * width, -1).to(agent_device)
+        )
+        q = q.reshape(n, width).to(self.device)
+        return q[:, :num], (None if extra is None else q[:, num:])
+
+    def _candidate_log_density(self, ctx: Candidates) -> torch.Tensor | None:
+        if self.density is None or not self.density.fitted:
+            return None
+        if "log_density" not in ctx.extra:
+            ctx.extra["log_density"] = self.density.log_prob(ctx.goals)
+        return ctx.extra["log_density"]
+
+    def _bookkeeping(self, ctx: Candidates, none_valid: torch.Tensor) -> None:
+        n = ctx.goals.shape[0]
+        self._sums["rows"] += n
+        self._sums["valid"] += float(ctx.valid.float().mean(-1).sum())
+        self._sums["all_invalid"] += float(none_valid.float().sum())
+        if self.density is not None and self.density.fitted:
+            self._mean("goal_log_density", self.density.log_prob(ctx.chosen))
+        if ctx.q is not None:
+            self._mean("goal_q", ctx.q.gather(1, ctx.index[:, None]).squeeze(1))
+
+    def extra_repr(self) -> str:
+        return f"num_candidates={self.num_candidates}, cutoff={self.cutoff is not None}"
+
+
+class MEGASelector(CandidateSelector):
+    """MEGA (Algorithm 2): the valid candidate of lowest density under the achieved-goal model.
+
+    Before the density model's first fit (no optimisation step yet) the pick is uniform among the valid
+    candidates.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1000))
+        >>> ag = torch.cat([torch.zeros(999, 2), torch.full((1, 2), 5.0)])  # one rare goal
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): ag + 0.01 * torch.randn(1000, 2)}, [1000]))
+        >>> selector = MEGASelector(rb, density=ReplayDensity(KDEDensity(), rb), num_candidates=2000)
+        >>> selector.optimization_step(1)
+        >>> goal = selector.select(torch.zeros(1, 2), torch.zeros(1, 2), torch.zeros(1, 2))
+        >>> bool(goal[0, 0] > 4)
+        True
+    """
+
+    needs_density = True
+
+    def _choose(self, ctx: Candidates) -> torch.Tensor:
+        log_density = self._candidate_log_density(ctx)
+        if log_density is None:
+            return masked_sample(torch.zeros_like(ctx.valid, dtype=torch.float32), ctx.valid)
+        return masked_argmin(log_density, ctx.valid)
+
+
+class DiverseSelector(CandidateSelector):
+    """Diverse baseline: a valid candidate drawn with probability proportional to ``1 / p_ag`` (Skew-Fit with
+    exponent -1, DISCERN's "diverse"). Uniform among valid candidates before the first density fit."""
+
+    needs_density = True
+
+    def _choose(self, ctx: Candidates) -> torch.Tensor:
+        log_density = self._candidate_log_density(ctx)
+        if log_density is None:
+            return masked_sample(torch.zeros_like(ctx.valid, dtype=torch.float32), ctx.valid)
+        return masked_sample(-log_density, ctx.valid)
+
+
+class AchievedSelector(CandidateSelector):
+    """Achieved baseline: a valid candidate drawn uniformly (RIG, DISCERN's naive strategy)."""
+
+    def _choose(self, ctx: Candidates) -> torch.Tensor:
+        return masked_sample(torch.zeros_like(ctx.valid, dtype=torch.float32), ctx.valid)
+
+
+class MinQSelector(CandidateSelector):
+    """MinQ baseline: the valid candidate of lowest ``Q(s0, g, pi(s0, g))`` (like DDLUS)."""
+
+    uses_q = True
+
+    def _choose(self, ctx: Candidates) -> torch.Tensor:
+        assert ctx.q is not None
+        return masked_argmin(ctx.q, ctx.valid)
