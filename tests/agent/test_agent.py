@@ -6,6 +6,7 @@ from tensordict import TensorDict
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from tests.agent.test_loss import batch
 from torchrl_mega.agent import (
     EpsilonRandomModule,
     GoalConditionedAgent,
@@ -14,7 +15,6 @@ from torchrl_mega.agent import (
     NonFiniteLossError,
     make_actor_critic,
 )
-from tests.agent.test_loss import batch
 
 
 def make_agent(kind="ddpg", **kwargs):
@@ -28,7 +28,11 @@ def make_agent(kind="ddpg", **kwargs):
 
 def target_params(agent):
     loss = agent.loss
-    p = loss.target_value_network_params if hasattr(loss, "target_value_network_params") else loss.target_qvalue_network_params
+    p = (
+        loss.target_value_network_params
+        if hasattr(loss, "target_value_network_params")
+        else loss.target_qvalue_network_params
+    )
     return p.clone()
 
 
@@ -40,7 +44,9 @@ def test_target_update_cadence(kind, every):
     for step in range(1, 2 * every + 1):
         agent.update(td)
         now = target_params(agent)
-        changed = not all(torch.equal(a, b) for a, b in zip(before.values(True, True), now.values(True, True), strict=True))
+        changed = not all(
+            torch.equal(a, b) for a, b in zip(before.values(True, True), now.values(True, True), strict=True)
+        )
         assert changed == (step % every == 0), step
         before = now
 
@@ -96,7 +102,10 @@ def test_state_dict_round_trip_includes_optimisers_and_normaliser():
     fresh = make_agent("td3")
     fresh.load_state_dict(agent.state_dict())
     td = batch()
-    assert torch.allclose(fresh.q_value(td["observation"], td["desired_goal"]), agent.q_value(td["observation"], td["desired_goal"]))
+    assert torch.allclose(
+        fresh.q_value(td["observation"], td["desired_goal"]),
+        agent.q_value(td["observation"], td["desired_goal"]),
+    )
     assert torch.equal(fresh.normalizer.mean, agent.normalizer.mean)
     assert int(fresh.optim_steps) == 3
     assert fresh.critic_optim.state_dict()["state"].keys() == agent.critic_optim.state_dict()["state"].keys()

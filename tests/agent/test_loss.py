@@ -35,7 +35,11 @@ def test_targets_are_clipped_to_the_return_range(cls):
         _, info = loss.critic_loss(batch())
         assert torch.allclose(info["target_value"], torch.full_like(info["target_value"], expected))
     unclipped = cls(actor, critic, gamma=0.9, clip_target=False)
-    params = unclipped.target_value_network_params if cls is GoalDDPGLoss else unclipped.target_qvalue_network_params
+    params = (
+        unclipped.target_value_network_params
+        if cls is GoalDDPGLoss
+        else unclipped.target_qvalue_network_params
+    )
     params.set(head, torch.full_like(params.get(head), 1e3))
     _, info = unclipped.critic_loss(batch())
     assert (info["target_value"] > 100).all()

@@ -12,7 +12,16 @@ def test_parse_rfaab_and_future():
 
 
 @pytest.mark.parametrize(
-    "bad", ["rfaab_1_4_3_1", "rfaab_1_4_3_1_1_1", "rfaab_a_4_3_1_1", "future", "her", "rfaab_0_0_0_0_0", "rfaab-1_4_3_1_1"]
+    "bad",
+    [
+        "rfaab_1_4_3_1",
+        "rfaab_1_4_3_1_1_1",
+        "rfaab_a_4_3_1_1",
+        "future",
+        "her",
+        "rfaab_0_0_0_0_0",
+        "rfaab-1_4_3_1_1",
+    ],
 )
 def test_malformed_names_give_one_clear_line(bad):
     with pytest.raises(ValueError) as err:

@@ -102,7 +102,11 @@ def test_future_offsets_cover_the_whole_remaining_episode():
 
 @pytest.mark.parametrize(
     "group,ratios,source",
-    [(2, "rfaab_0_0_1_0_0", "env_goal"), (3, "rfaab_0_0_0_1_0", "ag"), (4, "rfaab_0_0_0_0_1", "desired_goal")],
+    [
+        (2, "rfaab_0_0_1_0_0", "env_goal"),
+        (3, "rfaab_0_0_0_1_0", "ag"),
+        (4, "rfaab_0_0_0_0_1", "desired_goal"),
+    ],
 )
 def test_actual_achieved_behavioural_come_from_the_right_fields(group, ratios, source):
     rb = make_buffer(ratios)

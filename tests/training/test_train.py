@@ -30,7 +30,12 @@ TINY = [
 def run(args, cwd, timeout=240, check=True):
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": "0"}
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env
+        [sys.executable, str(ROOT / "train.py"), *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
     )
     if check and proc.returncode != 0:
         raise AssertionError(proc.stdout[-3000:] + proc.stderr[-3000:])
@@ -72,8 +77,13 @@ def test_kill_and_resume_loses_nothing(tmp_path):
     run_dir = tmp_path / "run"
     args = [*TINY, "train.total_steps=100000", "train.checkpoint_every=200", f"hydra.run.dir={run_dir}"]
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args], cwd=tmp_path, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "train.py"), *args],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     state_file = run_dir / "checkpoint" / "state.pt"
     deadline = time.time() + 200
     try:
@@ -96,13 +106,23 @@ def test_kill_and_resume_loses_nothing(tmp_path):
     final = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False)
     assert final["progress"]["optim_steps"] == saved["progress"]["optim_steps"] + 100
     assert final["progress"]["episodes"] >= saved["progress"]["episodes"] + 2
-    assert int(final["agent"]["modules"]["optim_steps"]) == int(saved["agent"]["modules"]["optim_steps"]) + 100
+    assert (
+        int(final["agent"]["modules"]["optim_steps"]) == int(saved["agent"]["modules"]["optim_steps"]) + 100
+    )
 
 
 def test_non_finite_loss_stops_with_one_line_and_keeps_last_checkpoint(tmp_path):
     run_dir = tmp_path / "run"
-    args = [*TINY, "train.total_steps=1000", "train.min_buffer=200", "train.checkpoint_every=100",
-            "agent.lr=1e30", "agent.grad_clip=null", "agent.clip_target=false", f"hydra.run.dir={run_dir}"]
+    args = [
+        *TINY,
+        "train.total_steps=1000",
+        "train.min_buffer=200",
+        "train.checkpoint_every=100",
+        "agent.lr=1e30",
+        "agent.grad_clip=null",
+        "agent.clip_target=false",
+        f"hydra.run.dir={run_dir}",
+    ]
     proc = run(args, tmp_path, check=False)
     assert proc.returncode == 3
     lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
@@ -116,8 +136,15 @@ def test_non_finite_loss_stops_with_one_line_and_keeps_last_checkpoint(tmp_path)
 
 @pytest.mark.parametrize("launcher", ["basic", "joblib"])
 def test_multirun_sweep(tmp_path, launcher):
-    args = ["-m", *TINY, "seed=0,1", "agent=ddpg,td3", "train.total_steps=150", f"hydra/launcher={launcher}",
-            f"hydra.sweep.dir={tmp_path}/sweep"]
+    args = [
+        "-m",
+        *TINY,
+        "seed=0,1",
+        "agent=ddpg,td3",
+        "train.total_steps=150",
+        f"hydra/launcher={launcher}",
+        f"hydra.sweep.dir={tmp_path}/sweep",
+    ]
     if launcher == "joblib":
         args.append("hydra.launcher.n_jobs=2")
     proc = run(args, tmp_path, timeout=400)

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_mega.training.checkpoint import MissingCheckpointError, find_checkpoint
+from torchrl_mega.training.checkpoint import find_checkpoint
 
 
 def setup_run(
