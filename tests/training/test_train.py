@@ -150,3 +150,31 @@ def test_multirun_sweep(tmp_path, launcher):
     proc = run(args, tmp_path, timeout=400)
     assert proc.stdout.count("done: fetch_reach") == 4, proc.stdout[-2000:]
     assert len(list((tmp_path / "sweep").glob("*/checkpoint/state.pt"))) == 4
+
+
+@pytest.mark.parametrize(
+    "env",
+    [
+        "pointmaze",
+        "antmaze",
+        "antmaze_small",
+        "fetch_pick_and_place_hard",
+        "fetch_pick_and_place_height",
+        "fetch_stack2",
+    ],
+)
+def test_paper_envs_run_through_train_py(tmp_path, env):
+    # 40-step episodes keep the run short; everything else is the env's own config
+    args = [
+        f"env={env}",
+        *TINY[1:],
+        "env.max_episode_steps=40",
+        "train.total_steps=240",
+        "train.min_buffer=80",
+        "train.random_steps=80",
+        "train.eval_envs=2",
+        "train.eval_episodes=2",
+        f"hydra.run.dir={tmp_path}/run",
+    ]
+    proc = run(args, tmp_path)
+    assert f"done: {env} / env / ddpg, 240 env steps" in proc.stdout
