@@ -1,0 +1,80 @@
+"""Coverage of the PointMaze by achieved goals, from the replay buffers of finished runs.
+
+    python benchmarks/pointmaze_coverage.py --runs mega=RUN_DIR [mega=RUN_DIR2 ...] env=RUN_DIR3 ... \
+        [--every 25000] [--out docs/figures/pointmaze_coverage.png]
+
+Each run's final checkpoint holds its whole replay buffer; episodes are stored in the order they finished,
+so slot k is (within a few episodes) env step k. For each label the script prints the number of the 100
+maze cells reached by achieved goals after every ``--every`` env steps (mean and per-seed), and draws the
+last achieved goals of the first run of each label on the maze layout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from tensordict import TensorDict
+
+from torchrl_mega.envs.pointmaze import cell_of
+from torchrl_mega.plotting import plot_pointmaze
+
+
+def achieved_goals(run_dir: Path) -> np.ndarray:
+    storage = run_dir / "checkpoint" / "replay" / "storage"
+    n = json.loads((storage / "storage_metadata.json").read_text())["len"]
+    td = TensorDict.load_memmap(storage)
+    return td["next", "achieved_goal"][:n].numpy()
+
+
+def coverage_curve(goals: np.ndarray, every: int) -> list[tuple[int, int]]:
+    cells = cell_of(goals)
+    first_seen = np.full(100, np.iinfo(np.int64).max)
+    np.minimum.at(first_seen, cells, np.arange(len(cells)))
+    steps = list(range(every, len(cells) + 1, every)) or [len(cells)]
+    return [(s, int((first_seen < s).sum())) for s in steps]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", nargs="+", required=True, help="label=run_dir, repeat a label for seeds")
+    parser.add_argument("--every", type=int, default=25_000)
+    parser.add_argument("--last", type=int, default=20_000, help="achieved goals drawn per plot")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    runs: dict[str, list[Path]] = defaultdict(list)
+    for item in args.runs:
+        label, path = item.split("=", 1)
+        runs[label].append(Path(path))
+    curves = {
+        label: [coverage_curve(achieved_goals(p), args.every) for p in paths] for label, paths in runs.items()
+    }
+    print("| env steps | " + " | ".join(f"{label} cells (mean; per seed)" for label in runs) + " |")
+    print("|---|" + "---|" * len(runs))
+    length = min(len(c) for cs in curves.values() for c in cs)
+    for i in range(length):
+        row = [f"{curves[next(iter(runs))][0][i][0]:,}"]
+        for label in runs:
+            values = [c[i][1] for c in curves[label]]
+            row.append(f"{np.mean(values):.1f}; {', '.join(map(str, values))}")
+        print("| " + " | ".join(row) + " |")
+    if args.out is not None:
+        fig = Figure(figsize=(4.2 * len(runs), 4.2))
+        for k, (label, paths) in enumerate(runs.items()):
+            ax = fig.add_subplot(1, len(runs), k + 1)
+            goals = achieved_goals(paths[0])
+            plot_pointmaze(
+                ax=ax, points=goals[-args.last :], title=f"{label}: last {args.last:,} achieved goals"
+            )
+        fig.tight_layout()
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(args.out, dpi=110)
+        print(f"figure: {args.out}")
+
+
+if __name__ == "__main__":
+    main()
