@@ -32,6 +32,7 @@ from torchrl_mega.training import (
     make_collector,
     make_eval_env,
     make_logger,
+    make_relabeler,
     make_replay,
     make_reward_fn,
     make_selector,
@@ -51,14 +52,12 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
     reward_fn = make_reward_fn(cfg)
     eval_env = make_eval_env(cfg)
     agent = make_agent(cfg, eval_env)
-    replay = make_replay(cfg, reward_fn)
-    selector = make_selector(cfg, replay=replay, agent=agent, reward_fn=reward_fn)
+    relabeler = make_relabeler(cfg, reward_fn)
+    replay = make_replay(cfg, relabeler)
+    selector = make_selector(cfg, replay=replay, agent=agent, reward_fn=reward_fn, env=eval_env)
     train_env = make_train_env(cfg, selector, reward_fn)
     schedule = OptimizationSchedule(cfg.train.optimize_every, cfg.train.min_buffer)
-    progress = RunProgress()
-    progress.eval_cadence.every = progress.eval_cadence.next_at = cfg.train.eval_every
-    progress.log_cadence.every = progress.log_cadence.next_at = cfg.train.log_every
-    progress.checkpoint_cadence.every = progress.checkpoint_cadence.next_at = cfg.train.checkpoint_every
+    progress = RunProgress.every(cfg.train.eval_every, cfg.train.log_every, cfg.train.checkpoint_every)
     if resume_from is not None:
         state = load_checkpoint(resume_from, replay)
         restore_training_state(state, agent=agent, selector=selector, schedule=schedule, progress=progress)
@@ -80,6 +79,19 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
         for name, value in values.items():
             logger.log_scalar(name, value, step=progress.env_steps)
 
+    def test() -> float:
+        result = evaluate(
+            eval_env,
+            agent.actor,
+            cfg.train.eval_episodes,
+            cfg.env.max_episode_steps,
+            success=cfg.env.eval_success,
+        )
+        progress.last_test_success = result["test_success"]
+        progress.best_test_success = max(progress.best_test_success, result["test_success"])
+        log(result)
+        return result["test_success"]
+
     # --- loop: collect with the exploration policy, store, optimise, evaluate ---------------------------
     policy = agent.exploration_policy(
         train_env.action_spec, noise=cfg.agent.action_noise, eps=cfg.agent.epsilon
@@ -95,23 +107,13 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
         progress.episodes += episodes.add_batch(batch)
         agent.normalizer.update(torch.cat([batch["observation"], batch["desired_goal"]], -1))
         replay.extend(batch)
-        replay.sampler.future_only = progress.env_steps < cfg.train.relabel_warmup_steps
+        relabeler.future_only = progress.env_steps < cfg.train.relabel_warmup_steps
         for _ in range(schedule.steps_for(n, len(replay))):
             losses.add(agent.update(replay.sample().to(cfg.device)))
             progress.optim_steps += 1
             selector.optimization_step(progress.optim_steps)
         if progress.eval_cadence.due(progress.env_steps):
-            result = evaluate(
-                eval_env,
-                agent.actor,
-                cfg.train.eval_episodes,
-                cfg.env.max_episode_steps,
-                success=cfg.env.eval_success,
-            )
-            progress.last_test_success = result["test_success"]
-            progress.best_test_success = max(progress.best_test_success, result["test_success"])
-            log(result)
-            bar.set_postfix(test_success=f"{result['test_success']:.2f}")
+            bar.set_postfix(test_success=f"{test():.2f}")
         if progress.log_cadence.due(progress.env_steps):
             log(
                 {
@@ -131,16 +133,7 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
     collector.shutdown()
 
     # --- finish: a last evaluation and checkpoint ------------------------------------------------------
-    result = evaluate(
-        eval_env,
-        agent.actor,
-        cfg.train.eval_episodes,
-        cfg.env.max_episode_steps,
-        success=cfg.env.eval_success,
-    )
-    progress.last_test_success = result["test_success"]
-    progress.best_test_success = max(progress.best_test_success, result["test_success"])
-    log(result)
+    test()
     checkpoint()
     summary = {
         "env_steps": progress.env_steps,

@@ -1,10 +1,11 @@
 # torchrl-mega: the paper's base agent (appendix C) with a goal-selection strategy.
-# Group defaults: agent=ddpg, selector=env (HER), logger=csv, env=fetch_reach (a short CPU run).
+# Group defaults: agent=ddpg, selector=env (HER), density=kde, logger=csv, env=fetch_reach (a short CPU run).
 # Envs come last: each env file sets its per-task values (gamma, optimize_every, relabel, budget, ...).
 defaults:
   - _self_
   - agent: ddpg
   - selector: env
+  - density: kde
   - logger: csv
   - env: fetch_reach
 
@@ -26,6 +27,7 @@ train:
   min_buffer: 2500           # no optimisation before this many stored transitions
   random_steps: 5000         # policy warm-up: uniform random actions
   relabel_warmup_steps: 25000  # future-only relabeling until then
+  mep: false                 # MEP baseline: sample trajectories by entropy-based priority (appendix C)
   buffer_size: null          # null: the whole run fits (the paper's buffer is unbounded)
   replay_on_device: false    # keep the replay storage on `device`
   eval_every: 5000

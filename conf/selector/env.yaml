@@ -1,2 +1,5 @@
-# Pursue the environment's desired goal: the HER baseline.
+# Pursue the environment's desired goal: the HER baseline. As in the reference code it gets neither the
+# cutoff (there are no candidates to remove) nor go-explore; selector.go_explore=true turns go-explore on.
 name: env
+cutoff: false
+go_explore: false

@@ -1,5 +1,6 @@
 """rfaab relabeling as a replay Writer / Sampler pair, and the MEP prioritised sampler."""
 
+from torchrl_mega.replay.mep import MEPSampler, mep_priorities
 from torchrl_mega.replay.ratios import GROUPS, RFAABRatios
 from torchrl_mega.replay.sampler import GROUP_KEY, RFAABSampler
 from torchrl_mega.replay.writer import EPISODE_KEY, STEP_KEY, STEPS_LEFT_KEY, RFAABWriter
@@ -10,7 +11,9 @@ __all__ = [
     "EPISODE_KEY",
     "STEP_KEY",
     "STEPS_LEFT_KEY",
+    "MEPSampler",
     "RFAABRatios",
     "RFAABSampler",
     "RFAABWriter",
+    "mep_priorities",
 ]

@@ -116,9 +116,18 @@ class RFAABSampler(Sampler):
         n = len(storage)
         if n == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
-        data = storage._storage
-        device = data.device if data.device is not None else torch.device("cpu")
+        device = storage._storage.device or torch.device("cpu")
         index = torch.randint(n, (batch_size,), device=device)
+        return index, self.relabel(storage, index)
+
+    def relabel(self, storage: Storage, index: torch.Tensor) -> dict[str, Any]:
+        """The rfaab goals, rewards and terminal flags of the stored transitions ``index``, as an info dict.
+
+        Usable on indices drawn by another sampler (e.g. :class:`~torchrl_mega.replay.MEPSampler`)."""
+        data = storage._storage
+        n = len(storage)
+        batch_size = index.shape[0]
+        device = index.device
         probs = (self._future_probs if self.future_only else self._probs).to(device)
         group = torch.multinomial(probs, batch_size, replacement=True)
 
@@ -153,7 +162,7 @@ class RFAABSampler(Sampler):
             self.done_key: terminated,
             GROUP_KEY: group,
         }
-        return index, info
+        return info
 
     def group_names(self) -> tuple[str, ...]:
         return GROUPS

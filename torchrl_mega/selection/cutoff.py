@@ -117,7 +117,8 @@ class QCutoff(nn.Module):
             self._window[filled] = flag
             filled += 1
             if filled == self.window:
-                self._update(float(self._window.float().mean()))
+                # From integer counts: float32 (7 / 10) is below 0.7, which would miss the >= threshold.
+                self._update(int(self._window.sum()) / self.window)
                 filled = 0
             self._filled.fill_(filled)
 

@@ -37,7 +37,7 @@ class EntropyGainSelector(CandidateSelector):
     ``conditional_fit_every`` optimisation steps (method details: every ``T``) on ``conditional_samples``
     (10,000) pairs. For each candidate ``g_j``, ``K = num_achieved`` (10) potential achieved goals are used:
     the candidate itself and ``K - 1`` stored achieved goals drawn uniformly; ``q(g'_i | g_j)`` is normalised
-    over those ``K`` (so ``p_bg(g_j)``, constant in ``i``, cancels: it is computed for fidelity to the appendix).
+    over those ``K`` (so ``p_bg(g_j)``, constant in ``i``, cancels; it is computed to follow the appendix).
     The score is ``sum_i q(g'_i|g_j) dH(p_ag(g'_i))`` with ``dH(p) = p log p - (p + eta) log(p + eta)``,
     ``eta = 1 / (number of stored transitions)`` and ``p_ag`` the achieved-goal density model's density (the
     KDE's, in its z-scored space). For small ``eta``, ``dH / eta ~ -1 - log p``, so the score ranks
@@ -59,6 +59,21 @@ class EntropyGainSelector(CandidateSelector):
         conditional_samples: pairs per refit. Defaults to 10,000.
         kernel, bandwidth: of the two KDEs. Default to Gaussian, 0.1.
         behavioural_key: the stored behavioural goal. Defaults to ``"desired_goal"``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+        >>> ag = torch.randn(50, 2)
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): ag, "desired_goal": ag + 0.1}, [50]))
+        >>> density = ReplayDensity(KDEDensity(), rb, fit_samples=500)
+        >>> selector = EntropyGainSelector(
+        ...     rb, density=density, conditional_fit_every=1, conditional_samples=500)
+        >>> selector.optimization_step(1)
+        >>> goal = selector.select(torch.zeros(2, 2), torch.zeros(2, 2), torch.zeros(2, 2))
+        >>> selector.last.extra["score"].shape, selector.last.extra["conditional"].shape
+        (torch.Size([2, 100]), torch.Size([2, 100, 10]))
     """
 
     needs_density = True

@@ -16,8 +16,8 @@ density's, else 0.1).
 density: ``name`` (kde, flow, rnd), ``fit_every``, ``fit_samples``, ``entropy_every`` (250),
 ``entropy_samples`` (500); kde: ``kernel`` (gaussian), ``bandwidth`` (0.1); flow: ``num_transforms``
 (6), ``hidden_features`` ([256, 256]), ``lr`` (1e-3); rnd: ``hidden_features`` ([256, 256]),
-``out_features`` (128), ``lr`` (0.1), ``weight_decay`` (1e-5). Cadence defaults: kde every step on 10,000 samples, flow every 2
-steps on 1,000, rnd every step on 256.
+``out_features`` (128), ``lr`` (0.1), ``weight_decay`` (1e-5). Cadence defaults: kde every step on 10,000
+samples, flow every 2 steps on 1,000, rnd every step on 256.
 
 env (read): ``max_episode_steps`` (T), ``go_explore`` (the epsilon step, 0.1; 0.01 in Antmaze).
 """

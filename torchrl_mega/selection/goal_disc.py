@@ -7,6 +7,7 @@ prediction is closest to 0.5 is pursued.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from typing import Any
 
@@ -216,7 +217,10 @@ class GoalDiscSelector(CandidateSelector):
 
     # -- state: the optimiser rides along in _extra_state ----------------------------------------------
     def get_extra_state(self) -> dict[str, Any]:
-        return {"optimizer": self.optimizer.state_dict()}
+        # Copies: the optimiser updates its moment tensors in place, which would alter a saved state later.
+        return {"optimizer": copy.deepcopy(self.optimizer.state_dict())}
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
-        self.optimizer.load_state_dict(state["optimizer"])
+        # Optimizer.load_state_dict keeps tensors of the right device and dtype as they are: copy, so that two
+        # selectors loaded from one state never share (and jointly update) Adam's moments.
+        self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))

@@ -220,6 +220,22 @@ class CandidateSelector(GoalSelector):
     The agent and the buffer are referenced, not owned: the selector's ``state_dict`` holds only its own state
     (density model, cutoff, and what subclasses add).
 
+    A new selector is a subclass with a ``_choose``, e.g. the valid candidate nearest the env's goal:
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> class Nearest(CandidateSelector):
+        ...     def _choose(self, ctx):
+        ...         distance = (ctx.goals - ctx.desired_goal[:, None]).norm(dim=-1)
+        ...         return masked_argmin(distance, ctx.valid)
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.arange(20.0).reshape(10, 2)}, [10]))
+        >>> start = torch.zeros(1, 2)
+        >>> Nearest(rb, num_candidates=500).select(start, torch.full((1, 2), 7.2), start)
+        tensor([[6., 7.]])
+
     Args:
         replay: the replay buffer (candidates are its stored ``("next", "achieved_goal")``).
         agent: a :class:`~torchrl_mega.agent.GoalConditionedAgent` (for ``q_value``); may be ``None`` for a
@@ -397,10 +413,11 @@ class MEGASelector(CandidateSelector):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> _ = torch.manual_seed(0)
         >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1000))
-        >>> ag = torch.cat([torch.zeros(999, 2), torch.full((1, 2), 5.0)])  # one rare goal
+        >>> ag = torch.cat([torch.zeros(950, 2), torch.full((50, 2), 5.0)])  # 5% of the goals are rare
         >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): ag + 0.01 * torch.randn(1000, 2)}, [1000]))
-        >>> selector = MEGASelector(rb, density=ReplayDensity(KDEDensity(), rb), num_candidates=2000)
+        >>> selector = MEGASelector(rb, density=ReplayDensity(KDEDensity(), rb), num_candidates=100)
         >>> selector.optimization_step(1)
         >>> goal = selector.select(torch.zeros(1, 2), torch.zeros(1, 2), torch.zeros(1, 2))
         >>> bool(goal[0, 0] > 4)
@@ -418,7 +435,19 @@ class MEGASelector(CandidateSelector):
 
 class DiverseSelector(CandidateSelector):
     """Diverse baseline: a valid candidate drawn with probability proportional to ``1 / p_ag`` (Skew-Fit with
-    exponent -1, DISCERN's "diverse"). Uniform among valid candidates before the first density fit."""
+    exponent -1, DISCERN's "diverse"). Uniform among valid candidates before the first density fit.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.randn(50, 2)}, [50]))
+        >>> selector = DiverseSelector(rb, density=ReplayDensity(KDEDensity(), rb, fit_samples=500))
+        >>> selector.optimization_step(1)
+        >>> selector.select(torch.zeros(3, 2), torch.zeros(3, 2), torch.zeros(3, 2)).shape
+        torch.Size([3, 2])
+    """
 
     needs_density = True
 
@@ -430,14 +459,39 @@ class DiverseSelector(CandidateSelector):
 
 
 class AchievedSelector(CandidateSelector):
-    """Achieved baseline: a valid candidate drawn uniformly (RIG, DISCERN's naive strategy)."""
+    """Achieved baseline: a valid candidate drawn uniformly (RIG, DISCERN's naive strategy).
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.randn(50, 2)}, [50]))
+        >>> goal = AchievedSelector(rb).select(torch.zeros(1, 2), torch.zeros(1, 2), torch.zeros(1, 2))
+        >>> bool((goal == rb[:]["next", "achieved_goal"]).all(-1).any())  # one of the stored goals
+        True
+    """
 
     def _choose(self, ctx: Candidates) -> torch.Tensor:
         return masked_sample(torch.zeros_like(ctx.valid, dtype=torch.float32), ctx.valid)
 
 
 class MinQSelector(CandidateSelector):
-    """MinQ baseline: the valid candidate of lowest ``Q(s0, g, pi(s0, g))`` (like DDLUS)."""
+    """MinQ baseline: the valid candidate of lowest ``Q(s0, g, pi(s0, g))`` (like DDLUS).
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.randn(50, 2)}, [50]))
+        >>> from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, make_actor_critic
+        >>> actor, critic, norm = make_actor_critic(2, 2, 2, 1.0, hidden=(16,))
+        >>> agent = GoalConditionedAgent(actor, critic, norm, GoalDDPGLoss(actor, critic))
+        >>> selector = MinQSelector(rb, agent, cutoff=QCutoff(gamma=0.98, horizon=50))
+        >>> selector.select(torch.zeros(2, 2), torch.zeros(2, 2), torch.zeros(2, 2)).shape
+        torch.Size([2, 2])
+    """
 
     uses_q = True
 

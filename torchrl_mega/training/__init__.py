@@ -10,13 +10,13 @@ from torchrl_mega.training.checkpoint import (
 )
 from torchrl_mega.training.evaluation import evaluate
 from torchrl_mega.training.factories import (
-    SELECTORS,
     ConfigError,
     make_agent,
     make_collector,
     make_env,
     make_eval_env,
     make_logger,
+    make_relabeler,
     make_replay,
     make_reward_fn,
     make_selector,
@@ -27,7 +27,6 @@ from torchrl_mega.training.schedule import OptimizationSchedule
 from torchrl_mega.training.setup import setup_run
 
 __all__ = [
-    "SELECTORS",
     "Cadence",
     "ConfigError",
     "EpisodeStats",
@@ -43,6 +42,7 @@ __all__ = [
     "make_env",
     "make_eval_env",
     "make_logger",
+    "make_relabeler",
     "make_replay",
     "make_reward_fn",
     "make_selector",

@@ -12,10 +12,11 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import DeviceCastTransform, EnvBase, SerialEnv, TransformedEnv
 from torchrl.record.loggers import Logger, get_logger
 
+from torchrl_mega import selection
 from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, GoalTD3Loss, make_actor_critic
 from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
-from torchrl_mega.replay import RFAABRatios, RFAABSampler, RFAABWriter
-from torchrl_mega.selection import EnvGoalSelector, GoalSelectionTransform, GoalSelector
+from torchrl_mega.replay import MEPSampler, RFAABRatios, RFAABSampler, RFAABWriter
+from torchrl_mega.selection import GoalSelectionTransform, GoalSelector
 
 
 class ConfigError(ValueError):
@@ -55,10 +56,17 @@ def make_env(cfg: DictConfig, num_envs: int) -> EnvBase:
 
 
 def make_train_env(cfg: DictConfig, selector: GoalSelector, reward_fn) -> TransformedEnv:
-    """Training envs with the goal-selection transform (behavioural goals, intrinsic success)."""
+    """Training envs with the goal-selection transform (behavioural goals, intrinsic success) and, if the
+    selector config asks for it, go-explore (more epsilon for an env each time its goal is reached)."""
     env = make_env(cfg, cfg.train.num_envs)
     env.set_seed(int(cfg.seed))
-    return TransformedEnv(env, GoalSelectionTransform(selector, reward_fn))
+    env = TransformedEnv(env, GoalSelectionTransform(selector, reward_fn))
+    go_explore = selection.make_go_explore(
+        OmegaConf.to_container(cfg.selector), OmegaConf.to_container(cfg.env)
+    )
+    if go_explore is not None:
+        env.append_transform(go_explore)
+    return env
 
 
 def make_eval_env(cfg: DictConfig) -> EnvBase:
@@ -110,20 +118,28 @@ def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
     ).to(cfg.device)
 
 
-def make_replay(cfg: DictConfig, reward_fn) -> TensorDictReplayBuffer:
-    """The rfaab replay buffer: episode Writer + relabeling Sampler over a tensor storage."""
+def make_relabeler(cfg: DictConfig, reward_fn) -> RFAABSampler:
+    """The rfaab relabeling sampler of ``cfg.relabel`` (future-only until ``train.relabel_warmup_steps``)."""
     try:
         ratios = RFAABRatios.parse(cfg.relabel)
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    size = cfg.train.buffer_size or cfg.train.total_steps + cfg.env.max_episode_steps * cfg.train.num_envs
-    # (when the run outgrows it, the oldest episodes are overwritten)
-    sampler = RFAABSampler(
+    return RFAABSampler(
         ratios,
         reward_fn,
         terminate_on_success=bool(cfg.env.terminate_on_success),
         future_only=cfg.train.relabel_warmup_steps > 0,
     )
+
+
+def make_replay(cfg: DictConfig, relabeler: RFAABSampler) -> TensorDictReplayBuffer:
+    """The replay buffer: episode Writer over a tensor storage, sampled uniformly with rfaab relabeling, or
+    (``train.mep=true``) by MEP's trajectory priorities with the same relabeling."""
+    size = cfg.train.buffer_size or cfg.train.total_steps + cfg.env.max_episode_steps * cfg.train.num_envs
+    # (when the run outgrows it, the oldest episodes are overwritten)
+    sampler = relabeler
+    if cfg.train.get("mep", False):
+        sampler = MEPSampler(int(cfg.env.max_episode_steps), relabel=relabeler.relabel)
     storage_device = cfg.device if cfg.train.get("replay_on_device", False) else "cpu"
     return TensorDictReplayBuffer(
         storage=LazyTensorStorage(int(size), device=storage_device),
@@ -133,15 +149,26 @@ def make_replay(cfg: DictConfig, reward_fn) -> TensorDictReplayBuffer:
     )
 
 
-SELECTORS: dict[str, Callable[..., GoalSelector]] = {"env": lambda cfg, **refs: EnvGoalSelector()}
-
-
-def make_selector(cfg: DictConfig, **refs: Any) -> GoalSelector:
-    """The SELECT function named by ``cfg.selector.name`` (references such as the buffer are passed on)."""
-    name = cfg.selector.name
-    if name not in SELECTORS:
-        raise ConfigError(f"unknown selector {name!r}: choose one of {sorted(SELECTORS)} (conf/selector/)")
-    return SELECTORS[name](cfg, **refs)
+def make_selector(
+    cfg: DictConfig, *, replay, agent: GoalConditionedAgent, reward_fn, env: EnvBase
+) -> GoalSelector:
+    """The SELECT function of ``cfg.selector`` with its density model (``cfg.density``), its references to the
+    replay buffer and the agent, and the env's sizes (``env`` is any env with the goal-env specs)."""
+    spec = env.observation_spec
+    try:
+        return selection.make_selector(
+            OmegaConf.to_container(cfg.selector, resolve=True),
+            replay=replay,
+            agent=agent,
+            reward_fn=reward_fn,
+            density_cfg=OmegaConf.to_container(cfg.density, resolve=True),
+            env_cfg=OmegaConf.to_container(cfg.env, resolve=True),
+            obs_dim=spec["observation"].shape[-1],
+            goal_dim=spec["desired_goal"].shape[-1],
+            device=cfg.device,
+        )
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
 
 
 def make_collector(cfg: DictConfig, env: EnvBase, policy, collected: int = 0) -> Collector:

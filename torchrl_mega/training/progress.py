@@ -45,6 +45,15 @@ class RunProgress:
     log_cadence: Cadence = field(default_factory=lambda: Cadence(0))
     checkpoint_cadence: Cadence = field(default_factory=lambda: Cadence(0))
 
+    @classmethod
+    def every(cls, eval_every: int, log_every: int, checkpoint_every: int) -> RunProgress:
+        """A fresh run's progress with its evaluation, logging and checkpoint cadences (env steps)."""
+        return cls(
+            eval_cadence=Cadence(eval_every),
+            log_cadence=Cadence(log_every),
+            checkpoint_cadence=Cadence(checkpoint_every),
+        )
+
     def state_dict(self) -> dict[str, Any]:
         return asdict(self)
 

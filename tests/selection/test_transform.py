@@ -1,0 +1,124 @@
+"""GoalSelectionTransform in a SerialEnv of PointMaze envs with different episode lengths (partial resets)."""
+
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from torchrl_mega.selection import GoalSelector, GoExploreTransform
+
+from .conftest import make_train_env
+
+LENGTHS = (3, 4, 5)
+STEPS = 20
+
+
+class ScriptedSelector(GoalSelector):
+    """Row ``i`` of call ``k`` gets its start position (reached by standing still) if ``i + k`` is even, else
+    the start shifted by 3 (never reached by standing still). Records every call and every episode end."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[int] = []
+        self.ended: list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]] = []
+
+    def select(self, observation, desired_goal, achieved_goal):
+        k = len(self.calls)
+        self.calls.append(observation.shape[0])
+        offset = 3.0 * ((torch.arange(observation.shape[0]) + k) % 2).unsqueeze(-1)
+        return achieved_goal + offset
+
+    def episode_end(self, intrinsic_success, start_observation=None, behavioural_goal=None):
+        self.ended.append((intrinsic_success.clone(), start_observation.clone(), behavioural_goal.clone()))
+
+
+def stand_still(td):
+    return td.set("action", torch.zeros(*td.batch_size, 2))
+
+
+def rollout(reward_fn, go_explore=True):
+    selector = ScriptedSelector()
+    env = make_train_env(
+        selector, reward_fn, LENGTHS, transforms=[GoExploreTransform(0.1)] if go_explore else []
+    )
+    env.set_seed(0)
+    return env, selector, env.rollout(STEPS, stand_still, break_when_any_done=False)
+
+
+def segments(done_row):
+    ends = done_row.nonzero().squeeze(-1).tolist()
+    starts = [0] + [e + 1 for e in ends[:-1]]
+    return list(zip(starts, ends, strict=True))
+
+
+def test_specs(reward_fn):
+    env, _, _ = rollout(reward_fn)
+    check_env_specs(env)
+
+
+def test_only_resetting_envs_get_new_goals(reward_fn):
+    _, selector, td = rollout(reward_fn)
+    done = td["next", "done"].squeeze(-1)  # [3, STEPS]
+    # rollout does not reset after its last step
+    per_step = [int(done[:, t].sum()) for t in range(STEPS - 1) if done[:, t].any()]
+    # the first reset selects for all three envs, then each reset only for the envs whose episode ended
+    assert selector.calls == [3, *per_step]
+    assert 2 in per_step  # envs 0 and 1 end together at step 12: one call with both rows
+    assert max(per_step) < 3
+
+
+def test_goals_stick_and_tracking_follows_them(reward_fn):
+    _, selector, td = rollout(reward_fn)
+    done = td["next", "done"].squeeze(-1)
+    seen = {0: 0, 3: 0}
+    for env in range(3):
+        for s, e in segments(done[env]):
+            goal = td["desired_goal"][env, s : e + 1]
+            assert bool((goal == goal[0]).all()), "the behavioural goal changed inside an episode"
+            assert bool((td["next", "desired_goal"][env, s : e + 1] == goal[0]).all())
+            env_goal = td["env_goal"][env, s : e + 1]
+            assert bool((env_goal == env_goal[0]).all()) and bool(
+                (td["next", "env_goal"][env, s : e + 1] == env_goal).all()
+            )
+            assert bool(((env_goal[0] > 8.4) & (env_goal[0] < 9.6)).all()), "env_goal is not PointMaze's goal"
+            offset = round(float((goal[0] - td["achieved_goal"][env, s]).abs().max()), 4)
+            assert offset in seen
+            seen[offset] += 1
+            reached = offset == 0
+            length = e - s + 1
+            count = td["next", "goal_reached_count"][env, s : e + 1].squeeze(-1)
+            expected = torch.arange(1, length + 1) if reached else torch.zeros(length, dtype=torch.long)
+            assert count.tolist() == expected.tolist()
+            assert td["goal_reached_count"][env, s].item() == 0  # reset at episode start
+            assert bool((td["next", "goal_reached"][env, s : e + 1] == reached).all())
+            assert td["next", "intrinsic_success"][env, e].item() == reached
+            # go-explore: bonus = 0.1 * count, 0 at the first step of each episode
+            bonus = td["epsilon_bonus"][env, s : e + 1].squeeze(-1)
+            root_count = td["goal_reached_count"][env, s : e + 1].squeeze(-1).float()
+            assert torch.allclose(bonus, 0.1 * root_count) and bonus[0].item() == 0.0
+            assert torch.allclose(
+                td["next", "epsilon_bonus"][env, s : e + 1].squeeze(-1), 0.1 * count.float()
+            )
+    assert seen[0] > 0 and seen[3] > 0  # both kinds of goals occurred
+
+
+def test_episode_end_gets_success_start_and_goal(reward_fn):
+    _, selector, td = rollout(reward_fn, go_explore=False)
+    done = td["next", "done"].squeeze(-1)
+    expected = []
+    for t in range(STEPS):
+        for env in done[:, t].nonzero().squeeze(-1).tolist():
+            s = max(s for s, e in segments(done[env]) if e == t)
+            expected.append(
+                (
+                    td["next", "intrinsic_success"][env, t].item(),
+                    td["observation"][env, s],
+                    td["desired_goal"][env, t],
+                )
+            )
+    got = [
+        (bool(f), o, g)
+        for flags, obs, goals in selector.ended
+        for f, o, g in zip(flags, obs, goals, strict=True)
+    ]
+    assert len(got) == len(expected) == int(done.sum())
+    for (f1, o1, g1), (f2, o2, g2) in zip(got, expected, strict=True):
+        assert f1 == f2 and torch.equal(o1, o2) and torch.equal(g1, g2)
