@@ -178,3 +178,38 @@ def test_paper_envs_run_through_train_py(tmp_path, env):
     ]
     proc = run(args, tmp_path)
     assert f"done: {env} / env / ddpg, 240 env steps" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    "selector,density",
+    [
+        ("mega", "kde"),
+        ("omega", "kde"),
+        ("diverse", "kde"),
+        ("achieved", "kde"),
+        ("minq", "kde"),
+        ("goaldisc", "kde"),
+        ("entropy_gain", "kde"),
+        ("omega", "flow"),
+        ("mega", "rnd"),
+    ],
+)
+def test_every_selector_and_density_pairing_trains(tmp_path, selector, density):
+    args = [
+        "env=pointmaze",
+        f"selector={selector}",
+        f"density={density}",
+        *TINY[1:],
+        "env.max_episode_steps=40",
+        "train.total_steps=400",
+        "train.min_buffer=80",
+        "train.random_steps=80",
+        "train.eval_envs=2",
+        "train.eval_episodes=2",
+        "train.relabel_warmup_steps=200",
+        f"hydra.run.dir={tmp_path}/run",
+    ]
+    proc = run(args, tmp_path)
+    assert f"done: pointmaze / {selector} / ddpg, 400 env steps" in proc.stdout
+    scalars = tmp_path / "run" / "logs" / "scalars"
+    assert (scalars / "intrinsic_success.csv").exists()

@@ -1,4 +1,4 @@
-"""The appendix D.6 toy MDP (discrete entropy gain) and its four behavioural-goal policies, batched over trials.
+"""The appendix D.6 toy MDP (discrete entropy gain) and its four behavioural-goal policies, batched.
 
 Goal space ``{0 .. 2n}``; the achieved-goal buffer starts as ``{n}``. Each iteration a policy picks a
 behavioural goal ``g_hat`` from the buffer, an achieved goal ``g' ~ q(.|g_hat)`` (:func:`toy_conditional`)
