@@ -26,6 +26,7 @@ from torchrl_mega.training import (
     MissingCheckpointError,
     OptimizationSchedule,
     RunProgress,
+    desired_goal_coverage,
     evaluate,
     load_checkpoint,
     make_agent,
@@ -122,6 +123,7 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
                     **selector.metrics(),
                     "optim_steps": progress.optim_steps,
                     "buffer_size": len(replay),
+                    "desired_goal_coverage": desired_goal_coverage(replay, reward_fn),
                 }
             )
         if progress.checkpoint_cadence.due(progress.env_steps):

@@ -46,7 +46,9 @@ def test_short_run_writes_logs_and_checkpoint(tmp_path):
     proc = run([*TINY, "train.total_steps=300", f"hydra.run.dir={tmp_path}/run"], tmp_path)
     assert "done: fetch_reach / env / ddpg, 300 env steps" in proc.stdout
     scalars = tmp_path / "run" / "logs" / "scalars"
-    for name in ("test_success", "loss_critic", "q_pred", "env_steps_per_s", "train_success"):
+    logged = ("test_success", "loss_critic", "q_pred", "env_steps_per_s", "train_success")
+    logged += ("desired_goal_coverage",)
+    for name in logged:
         assert (scalars / f"{name}.csv").exists(), name
     state = torch.load(tmp_path / "run" / "checkpoint" / "state.pt", weights_only=False)
     # the first two 50-step episodes are stored at env step 100 (min_buffer): one step per env step from the

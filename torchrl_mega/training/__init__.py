@@ -22,6 +22,7 @@ from torchrl_mega.training.factories import (
     make_selector,
     make_train_env,
 )
+from torchrl_mega.training.metrics import desired_goal_coverage
 from torchrl_mega.training.progress import Cadence, EpisodeStats, MetricMeans, RunProgress
 from torchrl_mega.training.schedule import OptimizationSchedule
 from torchrl_mega.training.setup import setup_run
@@ -34,6 +35,7 @@ __all__ = [
     "MissingCheckpointError",
     "OptimizationSchedule",
     "RunProgress",
+    "desired_goal_coverage",
     "evaluate",
     "find_checkpoint",
     "load_checkpoint",
