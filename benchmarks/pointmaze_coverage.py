@@ -12,31 +12,13 @@ last achieved goals of the first run of each label on the maze layout.
 from __future__ import annotations
 
 import argparse
-import json
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
-from tensordict import TensorDict
 
-from torchrl_mega.envs.pointmaze import cell_of
-from torchrl_mega.plotting import plot_pointmaze
-
-
-def achieved_goals(run_dir: Path) -> np.ndarray:
-    storage = run_dir / "checkpoint" / "replay" / "storage"
-    n = json.loads((storage / "storage_metadata.json").read_text())["len"]
-    td = TensorDict.load_memmap(storage)
-    return td["next", "achieved_goal"][:n].numpy()
-
-
-def coverage_curve(goals: np.ndarray, every: int) -> list[tuple[int, int]]:
-    cells = cell_of(goals)
-    first_seen = np.full(100, np.iinfo(np.int64).max)
-    np.minimum.at(first_seen, cells, np.arange(len(cells)))
-    steps = list(range(every, len(cells) + 1, every)) or [len(cells)]
-    return [(s, int((first_seen < s).sum())) for s in steps]
+from torchrl_mega.plotting import achieved_goals, cells_reached_curve, plot_pointmaze
 
 
 def main() -> None:
@@ -51,7 +33,8 @@ def main() -> None:
         label, path = item.split("=", 1)
         runs[label].append(Path(path))
     curves = {
-        label: [coverage_curve(achieved_goals(p), args.every) for p in paths] for label, paths in runs.items()
+        label: [list(zip(*cells_reached_curve(p, args.every), strict=True)) for p in paths]
+        for label, paths in runs.items()
     }
     print("| env steps | " + " | ".join(f"{label} cells (mean; per seed)" for label in runs) + " |")
     print("|---|" + "---|" * len(runs))
