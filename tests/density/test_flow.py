@@ -6,19 +6,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from tests.density.mixtures import DENSE, SPARSE, dense_sparse_mixture
 from torchrl_mega.density import FlowDensity, RunningMeanStd
 
 torch.set_num_threads(1)
-
-DENSE, SPARSE = torch.tensor([0.0, 0.0]), torch.tensor([4.0, 4.0])
-
-
-def dense_sparse_mixture(n: int, generator: torch.Generator) -> torch.Tensor:
-    """90% of the mass in a tight Gaussian at (0, 0), 10% in a broad one at (4, 4)."""
-    dense = torch.rand(n, generator=generator) < 0.9
-    tight = DENSE + 0.3 * torch.randn(n, 2, generator=generator)
-    broad = SPARSE + 1.5 * torch.randn(n, 2, generator=generator)
-    return torch.where(dense[:, None], tight, broad)
 
 
 def test_learns_dense_and_sparse_regions():
