@@ -26,6 +26,16 @@ TINY = [
     "torch_threads=1",
 ]
 
+# TINY for any env, with 40-step episodes so that a few hundred env steps complete several of them
+SHORT_EPISODES = [
+    *TINY[1:],
+    "env.max_episode_steps=40",
+    "train.min_buffer=80",
+    "train.random_steps=80",
+    "train.eval_envs=2",
+    "train.eval_episodes=2",
+]
+
 
 def run(args, cwd, timeout=240, check=True):
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": "0"}
@@ -167,17 +177,7 @@ def test_multirun_sweep(tmp_path, launcher):
 )
 def test_paper_envs_run_through_train_py(tmp_path, env):
     # 40-step episodes keep the run short; everything else is the env's own config
-    args = [
-        f"env={env}",
-        *TINY[1:],
-        "env.max_episode_steps=40",
-        "train.total_steps=240",
-        "train.min_buffer=80",
-        "train.random_steps=80",
-        "train.eval_envs=2",
-        "train.eval_episodes=2",
-        f"hydra.run.dir={tmp_path}/run",
-    ]
+    args = [f"env={env}", *SHORT_EPISODES, "train.total_steps=240", f"hydra.run.dir={tmp_path}/run"]
     proc = run(args, tmp_path)
     assert f"done: {env} / env / ddpg, 240 env steps" in proc.stdout
 
@@ -201,13 +201,8 @@ def test_every_selector_and_density_pairing_trains(tmp_path, selector, density):
         "env=pointmaze",
         f"selector={selector}",
         f"density={density}",
-        *TINY[1:],
-        "env.max_episode_steps=40",
+        *SHORT_EPISODES,
         "train.total_steps=400",
-        "train.min_buffer=80",
-        "train.random_steps=80",
-        "train.eval_envs=2",
-        "train.eval_episodes=2",
         "train.relabel_warmup_steps=200",
         f"hydra.run.dir={tmp_path}/run",
     ]

@@ -132,11 +132,17 @@ def make_relabeler(cfg: DictConfig, reward_fn) -> RFAABSampler:
     )
 
 
+def replay_capacity(cfg: DictConfig) -> int:
+    """``train.buffer_size``, or (null) room for the whole run: the paper's buffer is unbounded."""
+    if cfg.train.buffer_size:
+        return int(cfg.train.buffer_size)
+    return int(cfg.train.total_steps + cfg.env.max_episode_steps * cfg.train.num_envs)
+
+
 def make_replay(cfg: DictConfig, relabeler: RFAABSampler) -> TensorDictReplayBuffer:
     """The replay buffer: episode Writer over a tensor storage, sampled uniformly with rfaab relabeling, or
     (``train.mep=true``) by MEP's trajectory priorities with the same relabeling."""
-    size = cfg.train.buffer_size or cfg.train.total_steps + cfg.env.max_episode_steps * cfg.train.num_envs
-    # (when the run outgrows it, the oldest episodes are overwritten)
+    size = replay_capacity(cfg)  # (when a run outgrows it, the oldest episodes are overwritten)
     sampler = relabeler
     if cfg.train.get("mep", False):
         sampler = MEPSampler(int(cfg.env.max_episode_steps), relabel=relabeler.relabel)

@@ -10,6 +10,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_mega.training.checkpoint import find_checkpoint
+from torchrl_mega.training.factories import ConfigError, replay_capacity
 
 
 def setup_run(
@@ -32,15 +33,13 @@ def setup_run(
         if any(o.startswith("train.total_steps=") for o in overrides or []):
             cfg.train.total_steps = total
         cfg.resume = str(run_dir)
-    elif cfg.train.buffer_size is None:  # the paper's buffer is unbounded: make the whole run fit
-        cfg.train.buffer_size = int(cfg.train.total_steps + cfg.env.max_episode_steps * cfg.train.num_envs)
+    else:  # fix the capacity in the config the checkpoints store, so a resume with more steps keeps it
+        cfg.train.buffer_size = replay_capacity(cfg)
     if cfg.get("torch_threads"):
         torch.set_num_threads(int(cfg.torch_threads))
     random.seed(cfg.seed)
     np.random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)
     if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
-        from torchrl_mega.training.factories import ConfigError
-
         raise ConfigError(f"device={cfg.device} but no CUDA device is visible: use device=cpu")
     return cfg, run_dir, resume_from
