@@ -37,6 +37,7 @@ from torchrl_mega.training import (
     make_replay,
     make_reward_fn,
     make_selector,
+    make_timer,
     make_train_env,
     restore_training_state,
     save_checkpoint,
@@ -88,8 +89,7 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
             cfg.env.max_episode_steps,
             success=cfg.env.eval_success,
         )
-        progress.last_test_success = result["test_success"]
-        progress.best_test_success = max(progress.best_test_success, result["test_success"])
+        progress.record_test(result["test_success"])
         log(result)
         return result["test_success"]
 
@@ -98,36 +98,46 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
         train_env.action_spec, noise=cfg.agent.action_noise, eps=cfg.agent.epsilon
     )
     collector = make_collector(cfg, train_env, policy, collected=progress.env_steps)
+    timer = make_timer(cfg, train_env, progress.env_steps)  # train.timing=true: where each step's time goes
     episodes, losses = EpisodeStats(), MetricMeans()
     bar = tqdm(
         total=cfg.train.total_steps, initial=progress.env_steps, disable=not cfg.train.progress, unit="step"
     )
-    for batch in collector:
+    for batch in timer.timed(collector, "env"):
         n = batch.numel()
         progress.env_steps += n
         progress.episodes += episodes.add_batch(batch)
-        agent.normalizer.update(torch.cat([batch["observation"], batch["desired_goal"]], -1))
-        replay.extend(batch)
+        with timer.phase("store"):
+            agent.normalizer.update(torch.cat([batch["observation"], batch["desired_goal"]], -1))
+            replay.extend(batch)
         relabeler.future_only = progress.env_steps < cfg.train.relabel_warmup_steps
         for _ in range(schedule.steps_for(n, len(replay))):
-            losses.add(agent.update(replay.sample().to(cfg.device)))
+            with timer.phase("relabel"):
+                sample = replay.sample().to(cfg.device)
+            with timer.phase("optimisation"):
+                losses.add(agent.update(sample))
             progress.optim_steps += 1
-            selector.optimization_step(progress.optim_steps)
+            with timer.phase("density"):  # density refits and the selectors' other models
+                selector.optimization_step(progress.optim_steps)
         if progress.eval_cadence.due(progress.env_steps):
-            bar.set_postfix(test_success=f"{test():.2f}")
+            with timer.phase("evaluation"):
+                bar.set_postfix(test_success=f"{test():.2f}")
         if progress.log_cadence.due(progress.env_steps):
-            log(
-                {
-                    **losses.flush(),
-                    **episodes.flush(progress.env_steps),
-                    **selector.metrics(),
-                    "optim_steps": progress.optim_steps,
-                    "buffer_size": len(replay),
-                    "desired_goal_coverage": desired_goal_coverage(replay, reward_fn),
-                }
-            )
+            with timer.phase("logging"):
+                log(
+                    {
+                        **losses.flush(),
+                        **episodes.flush(progress.env_steps),
+                        **selector.metrics(),
+                        **timer.flush(progress.env_steps),
+                        "optim_steps": progress.optim_steps,
+                        "buffer_size": len(replay),
+                        "desired_goal_coverage": desired_goal_coverage(replay, reward_fn),
+                    }
+                )
         if progress.checkpoint_cadence.due(progress.env_steps):
-            checkpoint()
+            with timer.phase("checkpoint"):
+                checkpoint()
         bar.update(n)
         if progress.env_steps >= cfg.train.total_steps:
             break
@@ -143,6 +153,7 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
         "episodes": progress.episodes,
         "test_success": progress.last_test_success,
         "best_test_success": progress.best_test_success,
+        "mean_test_success": progress.mean_test_success,
     }
     print(
         f"done: {cfg.env.name} / {cfg.selector.name} / {cfg.agent.name}, {summary['env_steps']} env steps, "
@@ -159,7 +170,8 @@ def main(cfg: DictConfig) -> float:
         cfg, run_dir, resume_from = setup_run(
             cfg, Path(hydra_cfg.runtime.output_dir), list(hydra_cfg.overrides.task)
         )
-        return train(cfg, run_dir, resume_from)["test_success"]
+        # what a sweeper (e.g. Optuna) optimises: train.objective is test_success, best_ or mean_test_success
+        return train(cfg, run_dir, resume_from)[cfg.train.get("objective", "test_success")]
     except NonFiniteLossError as err:
         print(f"error: {err}; the last good checkpoint is kept", file=sys.stderr)
         sys.exit(3)

@@ -8,6 +8,7 @@ defaults:
   - density: kde
   - logger: csv
   - env: fetch_reach
+  - ablation: none   # appendix D.4: ablation=no_rfaab|no_cutoff|no_go_explore (after env: it wins over it)
 
 seed: 0
 device: cpu            # cuda: networks, optimisation and relabeling on the GPU (simulators stay on the CPU)
@@ -37,3 +38,5 @@ train:
   checkpoint_every: 100000
   checkpoint_replay: true    # include the replay buffer in checkpoints (needed to resume exactly)
   progress: true             # tqdm bar
+  timing: false              # log each phase's share of the wall time (time_share_env, _optimisation, ...)
+  objective: test_success    # what train.py returns to sweepers: test_success, best_ or mean_test_success

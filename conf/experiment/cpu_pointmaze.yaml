@@ -1,9 +1,12 @@
 # @package _global_
-# PointMaze sized for a 2-core CPU (about 20 minutes per run): `python train.py env=pointmaze
-# +experiment=cpu_pointmaze selector=mega`. Smaller networks and batch, one optimisation step every 2 env
+# PointMaze sized for a 2-core CPU (about 20 minutes per run): `python train.py +experiment=cpu_pointmaze
+# selector=mega` (it selects env=pointmaze). Smaller networks and batch, one optimisation step every 2 env
 # steps, 150k env steps; everything else (relabeling, warm-ups, cutoff, go-explore, evaluation) as the paper.
 # What it can show: whether a selector spreads achieved goals over the maze (coverage of the 100 cells).
 # What it cannot: the paper's test success curves, which need its 2.5M steps and 3 x 512 / batch 2000 agent.
+defaults:
+  - override /env: pointmaze
+
 agent:
   hidden: [128, 128]
 train:

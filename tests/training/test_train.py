@@ -75,6 +75,8 @@ def test_short_run_writes_logs_and_checkpoint(tmp_path):
         ("resume=/no/such/run", "resume=/no/such/run: no such run directory"),
         ("env.id=NoSuchEnv-v0", "cannot make env 'NoSuchEnv-v0'"),
         ("selector=nope", "unknown selector 'nope'"),
+        ("+experiment=paper_nope", "unknown experiment 'paper_nope'"),
+        ("ablation=no_goexp", "unknown ablation 'no_goexp'"),
     ],
 )
 def test_bad_input_gets_one_clear_line(tmp_path, arg, needle):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import torch
@@ -89,6 +90,7 @@ class GoalSelectionTransform(Transform):
         self.done_key = done_key
         self.success_reward = success_reward
         self._start_observation: torch.Tensor | None = None
+        self.select_seconds = 0.0  # wall time spent in selector.select (train.py's step-time breakdown)
 
     # -- episode boundaries --------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -110,9 +112,11 @@ class GoalSelectionTransform(Transform):
         rows = reset.nonzero(as_tuple=True)
         observation = tensordict_reset.get(self.observation_key)
         if rows[0].numel():
+            start = time.perf_counter()
             chosen = self.selector.select(
                 observation[rows], env_goal[rows], tensordict_reset.get(self.achieved_goal_key)[rows]
             )
+            self.select_seconds += time.perf_counter() - start
             goal[rows] = chosen.to(device=goal.device, dtype=goal.dtype)
             self._remember_start(observation, rows, batch)
         tensordict_reset.set(self.env_goal_key, env_goal)

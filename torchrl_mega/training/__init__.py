@@ -20,12 +20,14 @@ from torchrl_mega.training.factories import (
     make_replay,
     make_reward_fn,
     make_selector,
+    make_timer,
     make_train_env,
 )
 from torchrl_mega.training.metrics import desired_goal_coverage
 from torchrl_mega.training.progress import Cadence, EpisodeStats, MetricMeans, RunProgress
 from torchrl_mega.training.schedule import OptimizationSchedule
 from torchrl_mega.training.setup import setup_run
+from torchrl_mega.training.timing import PhaseTimer
 
 __all__ = [
     "Cadence",
@@ -34,6 +36,7 @@ __all__ = [
     "MetricMeans",
     "MissingCheckpointError",
     "OptimizationSchedule",
+    "PhaseTimer",
     "RunProgress",
     "desired_goal_coverage",
     "evaluate",
@@ -48,6 +51,7 @@ __all__ = [
     "make_replay",
     "make_reward_fn",
     "make_selector",
+    "make_timer",
     "make_train_env",
     "restore_training_state",
     "save_checkpoint",

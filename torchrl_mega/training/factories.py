@@ -9,7 +9,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs import DeviceCastTransform, EnvBase, SerialEnv, TransformedEnv
+from torchrl.envs import Compose, DeviceCastTransform, EnvBase, SerialEnv, TransformedEnv
 from torchrl.record.loggers import Logger, get_logger
 
 from torchrl_mega import selection
@@ -17,6 +17,7 @@ from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, GoalTD3Loss, 
 from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
 from torchrl_mega.replay import MEPSampler, RFAABRatios, RFAABSampler, RFAABWriter
 from torchrl_mega.selection import GoalSelectionTransform, GoalSelector
+from torchrl_mega.training.timing import PhaseTimer
 
 
 class ConfigError(ValueError):
@@ -205,3 +206,17 @@ def make_logger(cfg: DictConfig, run_dir: Path) -> Logger:
         return get_logger(backend, logger_name=str(run_dir), experiment_name="logs", **kwargs)
     except ImportError as err:
         raise ConfigError(f"logger={backend} needs its package ({err}): pip install '.[{backend}]'") from None
+
+
+def make_timer(cfg: DictConfig, train_env: EnvBase, env_steps: int = 0) -> PhaseTimer:
+    """The step-time breakdown of ``train.timing=true`` (a no-op timer otherwise): goal selection, which
+    runs inside the training envs' resets, is reported apart from the env's own time."""
+    transform = train_env.transform
+    transforms = list(transform) if isinstance(transform, Compose) else [transform]
+    select = next(t for t in transforms if isinstance(t, GoalSelectionTransform))
+    return PhaseTimer(
+        enabled=bool(cfg.train.get("timing", False)),
+        device=cfg.device,
+        nested={"selection": ("env", lambda: select.select_seconds)},
+        env_steps=env_steps,
+    )

@@ -41,6 +41,8 @@ class RunProgress:
     episodes: int = 0
     best_test_success: float = 0.0
     last_test_success: float = float("nan")
+    test_success_sum: float = 0.0
+    evaluations: int = 0
     eval_cadence: Cadence = field(default_factory=lambda: Cadence(0))
     log_cadence: Cadence = field(default_factory=lambda: Cadence(0))
     checkpoint_cadence: Cadence = field(default_factory=lambda: Cadence(0))
@@ -53,6 +55,19 @@ class RunProgress:
             log_cadence=Cadence(log_every),
             checkpoint_cadence=Cadence(checkpoint_every),
         )
+
+    def record_test(self, success: float) -> None:
+        """Books one evaluation's test success (last, best and running mean)."""
+        self.last_test_success = success
+        self.best_test_success = max(self.best_test_success, success)
+        self.test_success_sum += success
+        self.evaluations += 1
+
+    @property
+    def mean_test_success(self) -> float:
+        """Mean test success over all evaluations so far: the area under the learning curve, which rewards
+        converging fast (what the appendix's searches select for)."""
+        return self.test_success_sum / self.evaluations if self.evaluations else float("nan")
 
     def state_dict(self) -> dict[str, Any]:
         return asdict(self)
