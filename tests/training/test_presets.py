@@ -163,59 +163,36 @@ def test_preset_short_real_run(tmp_path, preset):
     assert saved["env"]["name"] == PRESETS[preset][0]
 
 
+def multirun(tmp_path, *args):
+    """Runs ``train.py -m`` with the tiny budget; returns its stdout and the configs of its jobs."""
+    sweep = tmp_path / "sweep"
+    proc = run(["-m", *TINY_RUN, *args, f"hydra.sweep.dir={sweep}"], tmp_path, timeout=400)
+    jobs = [OmegaConf.load(d / ".hydra" / "config.yaml") for d in sweep.iterdir() if (d / ".hydra").exists()]
+    return proc.stdout, jobs
+
+
 def test_search_sweep_runs_distinct_trials(tmp_path):
-    args = [
-        "-m",
-        "+experiment=[search_rfaab_pointmaze,cpu_pointmaze]",
-        *TINY_RUN,
-        "train.eval_every=100",
-        "hydra.sweeper.n_trials=3",
-        f"hydra.sweep.dir={tmp_path}/sweep",
-    ]
-    proc = run(args, tmp_path, timeout=400)
-    assert proc.stdout.count("done: pointmaze / mega / ddpg, 200 env steps") == 3, proc.stdout[-2000:]
-    ratios = {
-        tuple(OmegaConf.load(d / ".hydra" / "config.yaml").search.values())
-        for d in (tmp_path / "sweep").iterdir()
-        if (d / ".hydra").exists()
-    }
-    assert len(ratios) == 3  # three distinct rfaab configurations
+    args = ("+experiment=[search_rfaab_pointmaze,cpu_pointmaze]", "train.eval_every=100")
+    out, jobs = multirun(tmp_path, *args, "hydra.sweeper.n_trials=3")
+    assert out.count("done: pointmaze / mega / ddpg, 200 env steps") == 3, out[-2000:]
+    assert len({tuple(job.search.values()) for job in jobs}) == 3  # three distinct rfaab configurations
     results = yaml.safe_load((tmp_path / "sweep" / "optimization_results.yaml").read_text())
     names = ("real", "future", "actual", "achieved", "behavioural")
     assert set(results["best_params"]) == {f"search.{k}" for k in names}
 
 
 def test_agent_search_sweep_runs(tmp_path):
-    args = [
-        "-m",
-        "+experiment=search_agent_pointmaze",
-        *TINY_RUN,
-        "hydra.sweeper.n_trials=2",
-        f"hydra.sweep.dir={tmp_path}/sweep",
-    ]
-    proc = run(args, tmp_path, timeout=400)
-    assert proc.stdout.count("done: pointmaze / mega /") == 2, proc.stdout[-2000:]
+    out, jobs = multirun(tmp_path, "+experiment=search_agent_pointmaze", "hydra.sweeper.n_trials=2")
+    assert out.count("done: pointmaze / mega /") == 2 and len(jobs) == 2, out[-2000:]
     assert (tmp_path / "sweep" / "optimization_results.yaml").exists()
 
 
 def test_ablation_preset_multirun(tmp_path):
     # the preset's own sweep (4 ablations), one seed, through the joblib launcher
-    args = [
-        "-m",
-        "+experiment=cpu_ablation_pointmaze",
-        *TINY_RUN,
-        "seed=0",
-        "hydra/launcher=joblib",
-        "hydra.launcher.n_jobs=2",
-        f"hydra.sweep.dir={tmp_path}/sweep",
-    ]
-    proc = run(args, tmp_path, timeout=400)
-    assert proc.stdout.count("done: pointmaze / mega / ddpg, 200 env steps") == 4, proc.stdout[-2000:]
-    configs = [
-        OmegaConf.load(d / ".hydra" / "config.yaml") for d in (tmp_path / "sweep").iterdir() if d.is_dir()
-    ]
-    variants = {(c.relabel, c.selector.cutoff, c.selector.go_explore) for c in configs}
-    assert variants == {
+    launcher = ("hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+    out, jobs = multirun(tmp_path, "+experiment=cpu_ablation_pointmaze", "seed=0", *launcher)
+    assert out.count("done: pointmaze / mega / ddpg, 200 env steps") == 4, out[-2000:]
+    assert {(c.relabel, c.selector.cutoff, c.selector.go_explore) for c in jobs} == {
         ("rfaab_1_4_3_1_1", True, True),
         ("future_4", True, True),
         ("rfaab_1_4_3_1_1", False, True),
@@ -225,7 +202,5 @@ def test_ablation_preset_multirun(tmp_path):
 
 def test_submitit_launcher_runs_a_job(tmp_path):
     # submitit's local executor runs the job the way the SLURM one would (pickled task, own process)
-    args = ["-m", *TINY_RUN, "env=pointmaze", "hydra/launcher=submitit_local"]
-    args.append(f"hydra.sweep.dir={tmp_path}/s")
-    run(args, tmp_path, timeout=400)
-    assert len(list((tmp_path / "s").glob("*/checkpoint/state.pt"))) == 1
+    multirun(tmp_path, "env=pointmaze", "hydra/launcher=submitit_local")
+    assert len(list((tmp_path / "sweep").glob("*/checkpoint/state.pt"))) == 1
