@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from torchrl_mega.agent import ObsGoalNormalizer, make_actor_critic
@@ -47,3 +48,18 @@ def test_statistics_are_not_parameters_or_buffers():
     actor, critic, norm = make_actor_critic(2, 1, 1, 1.0, hidden=(8,))
     names = [n for n, _ in actor.named_parameters()] + [n for n, _ in actor.named_buffers()]
     assert not any("normalizer" in n for n in names)
+
+
+def test_std_floor_keeps_a_constant_coordinate_from_blowing_up():
+    # FetchPush's goal height never varies: without a floor a 0.2 mm offset is z-scored to -2
+    x = torch.stack(
+        [torch.randn(1000, dtype=torch.float64), torch.full((1000,), 0.42489, dtype=torch.float64)], -1
+    )
+    query = torch.tensor([[0.0, 0.42469]])
+    bare, floored = ObsGoalNormalizer(2), ObsGoalNormalizer(2, std_min=0.01)
+    bare.update(x)
+    floored.update(x)
+    assert bare(query)[0, 1] == pytest.approx(-2.0, rel=1e-2)
+    assert floored(query)[0, 1] == pytest.approx(-0.02, rel=1e-2)
+    # a coordinate whose std is above the floor is untouched
+    assert floored(query)[0, 0] == pytest.approx(bare(query)[0, 0].item())

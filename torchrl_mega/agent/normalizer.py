@@ -11,9 +11,9 @@ from torch import nn
 class ObsGoalNormalizer(nn.Module):
     """Clip raw inputs, z-score them with running statistics, clip again.
 
-    ``y = clip((clip(x, +-clip_raw) - mean) / sqrt(var + eps), +-clip_norm)``, per feature of the concatenated
-    (observation, goal) vector. Statistics change only through :meth:`update`, which the training loop calls
-    on states collected while acting, never on replayed or relabeled batches.
+    ``y = clip((clip(x, +-clip_raw) - mean) / max(sqrt(var + eps), std_min), +-clip_norm)``, per feature of
+    the concatenated (observation, goal) vector. Statistics change only through :meth:`update`, which the
+    training loop calls on states collected while acting, never on replayed or relabeled batches.
 
     The statistics are deliberately *not* parameters or buffers: TorchRL loss modules copy the parameters and
     buffers of their networks into functional (and target) copies, and the target networks must read the
@@ -24,7 +24,13 @@ class ObsGoalNormalizer(nn.Module):
         size: number of features.
         clip_raw: clip applied to raw inputs. Defaults to 200.
         clip_norm: clip applied after z-scoring. Defaults to 5.
-        eps: added to the variance. Defaults to 1e-8.
+        eps: added to the variance. Defaults to 1e-8 (the paper's reference code).
+        std_min: a floor on the standard deviation. Defaults to 0 (none). Why one is wanted: a goal
+            coordinate the env never varies (FetchPush's and FetchStack2's goal heights) has variance 0, so
+            with ``eps`` alone the std is 1e-4 and an achieved goal 0.2 mm off that height (a resting or
+            nudged block) is z-scored to -2: every relabeled goal is then told apart from every real one by
+            that input alone, and HER stops generalising. Plappert et al.'s normaliser floors the std at 0.01
+            (``train.py``'s default, ``agent.norm_std_min``).
 
     Example:
         >>> norm = ObsGoalNormalizer(3)
@@ -34,12 +40,20 @@ class ObsGoalNormalizer(nn.Module):
         True
     """
 
-    def __init__(self, size: int, clip_raw: float = 200.0, clip_norm: float = 5.0, eps: float = 1e-8):
+    def __init__(
+        self,
+        size: int,
+        clip_raw: float = 200.0,
+        clip_norm: float = 5.0,
+        eps: float = 1e-8,
+        std_min: float = 0.0,
+    ) -> None:
         super().__init__()
         self.size = size
         self.clip_raw = clip_raw
         self.clip_norm = clip_norm
         self.eps = eps
+        self.std_min = std_min
         self.count = torch.zeros((), dtype=torch.float64)
         self.mean = torch.zeros(size, dtype=torch.float64)
         self.m2 = torch.zeros(size, dtype=torch.float64)
@@ -48,7 +62,8 @@ class ObsGoalNormalizer(nn.Module):
     def _refresh(self) -> None:
         var = self.m2 / self.count.clamp_min(1.0) if self.count > 0 else torch.ones_like(self.m2)
         self._mean32 = self.mean.float()
-        self._inv_std32 = (var + self.eps).rsqrt().float()
+        std = (var + self.eps).sqrt().clamp_min(self.std_min)
+        self._inv_std32 = std.reciprocal().float()
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -96,5 +111,6 @@ class ObsGoalNormalizer(nn.Module):
 
     def extra_repr(self) -> str:
         return (
-            f"size={self.size}, clip_raw={self.clip_raw}, clip_norm={self.clip_norm}, count={int(self.count)}"
+            f"size={self.size}, clip_raw={self.clip_raw}, clip_norm={self.clip_norm}, "
+            f"std_min={self.std_min}, count={int(self.count)}"
         )

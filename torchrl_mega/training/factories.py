@@ -13,7 +13,13 @@ from torchrl.envs import Compose, DeviceCastTransform, EnvBase, SerialEnv, Trans
 from torchrl.record.loggers import Logger, get_logger
 
 from torchrl_mega import selection
-from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, GoalTD3Loss, make_actor_critic
+from torchrl_mega.agent import (
+    GoalConditionedAgent,
+    GoalDDPGLoss,
+    GoalTD3Loss,
+    ObsGoalNormalizer,
+    make_actor_critic,
+)
 from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
 from torchrl_mega.replay import MEPSampler, RFAABRatios, RFAABSampler, RFAABWriter
 from torchrl_mega.selection import GoalSelectionTransform, GoalSelector
@@ -92,6 +98,11 @@ def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
         max_action,
         hidden=tuple(a.hidden),
         layer_norm=bool(a.layer_norm),
+        normalizer=ObsGoalNormalizer(
+            spec["observation"].shape[-1] + spec["desired_goal"].shape[-1],
+            eps=float(a.get("norm_eps", 1e-8)),
+            std_min=float(a.get("norm_std_min", 0.0)),
+        ),
     )
     actor, critic = actor.to(cfg.device), critic.to(cfg.device)
     common = {
