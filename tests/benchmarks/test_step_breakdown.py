@@ -1,6 +1,8 @@
 """benchmarks/step_breakdown.py: train.py's phases measured from its own logs."""
 
 import importlib.util
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -25,3 +27,14 @@ def test_breakdown_of_a_tiny_mega_run():
     assert result["steps_per_s"] > 0
     table = module.format_table({"tiny": result})
     assert "| optimisation |" in table and "| all but optimisation |" in table
+
+
+def test_gpu_check_script_runs_on_cpu_with_a_tiny_agent():
+    script = SCRIPT.parent / "gpu_check.py"
+    tiny = ["agent.hidden=[16]", "train.batch_size=32", "train.num_envs=2", "env.max_episode_steps=40"]
+    tiny += ["train.eval_envs=2", "train.eval_episodes=2", "density.fit_samples=200", "torch_threads=1"]
+    args = ["--device", "cpu", "--steps-pointmaze", "300", "--steps-stack2", "300", "--warmup", "100"]
+    args += ["--interval", "100", "--", *tiny]
+    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "| PointMaze, MEGA | FetchStack2, OMEGA |" in proc.stdout
