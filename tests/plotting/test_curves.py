@@ -12,6 +12,7 @@ from matplotlib.collections import PolyCollection
 
 from torchrl_mega.plotting.__main__ import main, parse_steps
 from torchrl_mega.plotting.curves import (
+    DEFAULT_METRICS,
     PlotInputError,
     Series,
     align,
@@ -158,12 +159,12 @@ def test_aligned_mean_and_std_equal_a_hand_computation(multirun, metric):
 def test_default_metrics_skip_what_no_run_logged(multirun):
     runs = load_runs(multirun)
     curves, skipped = compute_curves(runs, ["selector.name"])
-    assert skipped == ["alpha"]  # OMEGA's alpha: no OMEGA run here
+    assert skipped == ["omega_alpha"]  # OMEGA's alpha: no OMEGA run here
     assert list(curves) == ["test_success", "intrinsic_success", "ag_entropy"]
-    with pytest.raises(PlotInputError, match="unknown metric 'alpha': no run logged it"):
-        compute_curves(runs, ["selector.name"], ["test_success", "alpha"], strict=True)
+    with pytest.raises(PlotInputError, match="unknown metric 'omega_alpha': no run logged it"):
+        compute_curves(runs, ["selector.name"], ["test_success", "omega_alpha"], strict=True)
     with pytest.raises(PlotInputError, match="none of the metrics"):
-        compute_curves(runs, ["selector.name"], ["alpha"])
+        compute_curves(runs, ["selector.name"], ["omega_alpha"])
 
 
 def test_align_modes_and_statistics_on_uneven_seeds():
@@ -268,3 +269,8 @@ def test_cli_errors_are_one_line(multirun, tmp_path, capsys):
         assert len(err) == 1 and err[0].startswith(needle), err
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "y.png").exists()
     assert [parse_steps(s) for s in ("50k", "1.5M", "2_500")] == [50_000, 1_500_000, 2_500]
+
+
+def test_default_metrics_include_omegas_alpha_under_its_logged_name():
+    # OMEGASelector.metrics() logs "omega_alpha" (checked in tests/selection/test_omega.py)
+    assert "omega_alpha" in DEFAULT_METRICS

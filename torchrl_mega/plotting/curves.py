@@ -62,7 +62,7 @@ __all__ = [
     "write_csv",
 ]
 
-DEFAULT_METRICS: tuple[str, ...] = ("test_success", "intrinsic_success", "ag_entropy", "alpha")
+DEFAULT_METRICS: tuple[str, ...] = ("test_success", "intrinsic_success", "ag_entropy", "omega_alpha")
 
 #: Axis labels for the metrics ``train.py`` logs; any other metric is labelled by its name.
 METRIC_LABELS: dict[str, str] = {
@@ -71,7 +71,8 @@ METRIC_LABELS: dict[str, str] = {
     "intrinsic_success": "Intrinsic success rate",
     "intrinsic_success_last10": "Intrinsic success (last 10 episodes)",
     "ag_entropy": "Achieved-goal entropy",
-    "alpha": "OMEGA α",
+    "omega_alpha": "OMEGA α",
+    "omega_kl": "KL(p_dg || p_ag)",
     "cutoff": "Q cutoff",
     "loss_critic": "Critic loss",
     "loss_actor": "Actor loss",
@@ -548,7 +549,7 @@ def compute_curves(
     Example:
         >>> curves, skipped = compute_curves(load_runs("sweep"), ["selector.name"])  # doctest: +SKIP
         >>> skipped  # doctest: +SKIP
-        ['alpha']
+        ['omega_alpha']
     """
     if not runs:
         raise PlotInputError("no runs to plot")
@@ -595,7 +596,7 @@ def format_steps(x: float, _pos: Any = None) -> str:
 
 
 def _is_rate(metric: str) -> bool:
-    return "success" in metric or metric == "alpha"
+    return "success" in metric or metric == "omega_alpha"
 
 
 def plot_curves(
