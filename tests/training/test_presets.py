@@ -41,6 +41,7 @@ PRESETS = {
     "paper_entropy_gain_pointmaze": ("pointmaze", "env", "kde", {"selector": 2, "seed": 3}),
     "paper_antmaze_small": ("antmaze_small", "env", "kde", {"selector": 2, "seed": 3}),
     "cpu_pointmaze": ("pointmaze", "env", "kde", {}),
+    "cpu_pointmaze_long": ("pointmaze", "env", "kde", {}),
     "cpu_selectors_pointmaze": ("pointmaze", "env", "kde", {"selector": 5, "seed": 3}),
     "cpu_ablation_pointmaze": ("pointmaze", "mega", "kde", {"ablation": 4, "seed": 3}),
     "cpu_density_pointmaze": ("pointmaze", "mega", "kde", {"density": 3, "seed": 3}),
@@ -82,7 +83,8 @@ def test_preset_composes(preset):
         assert list(cfg.agent.hidden) == [512, 512, 512] and cfg.train.batch_size == 2000
         assert cfg.train.total_steps >= 1_000_000
     if preset.startswith("cpu_"):
-        assert list(cfg.agent.hidden) == [128, 128] and cfg.train.total_steps == 150_000
+        assert list(cfg.agent.hidden) == [128, 128] and cfg.train.batch_size == 256
+        assert cfg.train.total_steps == (400_000 if preset.endswith("_long") else 150_000)
 
 
 def test_paper_presets_carry_the_papers_settings():
