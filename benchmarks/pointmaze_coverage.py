@@ -1,7 +1,7 @@
 """Coverage of the PointMaze by achieved goals, from the replay buffers of finished runs.
 
     python benchmarks/pointmaze_coverage.py --runs mega=RUN_DIR [mega=RUN_DIR2 ...] env=RUN_DIR3 ... \
-        [--every 25000] [--out docs/figures/pointmaze_coverage.png]
+        [--every 25000] [--out docs/figures/pointmaze_coverage.png] [--curve-out cells.png]
 
 Each run's final checkpoint holds its whole replay buffer; episodes are stored in the order they finished,
 so slot k is (within a few episodes) env step k. For each label the script prints the number of the 100
@@ -27,6 +27,7 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=25_000)
     parser.add_argument("--last", type=int, default=20_000, help="achieved goals drawn per plot")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--curve-out", type=Path, default=None, help="cells reached vs steps figure")
     args = parser.parse_args()
     runs: dict[str, list[Path]] = defaultdict(list)
     for item in args.runs:
@@ -45,6 +46,23 @@ def main() -> None:
             values = [c[i][1] for c in curves[label]]
             row.append(f"{np.mean(values):.1f}; {', '.join(map(str, values))}")
         print("| " + " | ".join(row) + " |")
+    if args.curve_out is not None:
+        fig = Figure(figsize=(6.0, 4.0))
+        ax = fig.add_subplot(1, 1, 1)
+        for label in runs:
+            steps = np.array([c[0] for c in curves[label][0][:length]])
+            cells = np.array([[c[1] for c in seed[:length]] for seed in curves[label]], dtype=float)
+            mean, std = cells.mean(0), cells.std(0)
+            ax.plot(steps, mean, label=f"{label} ({len(curves[label])} seeds)")
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("maze cells reached (of 100)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        args.curve_out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(args.curve_out, dpi=110)
+        print(f"figure: {args.curve_out}")
     if args.out is not None:
         fig = Figure(figsize=(4.2 * len(runs), 4.2))
         for k, (label, paths) in enumerate(runs.items()):
