@@ -41,6 +41,7 @@ PRESETS = {
     "paper_entropy_gain_pointmaze": ("pointmaze", "env", "kde", {"selector": 2, "seed": 3}),
     "paper_antmaze_small": ("antmaze_small", "env", "kde", {"selector": 2, "seed": 3}),
     "cpu_pointmaze": ("pointmaze", "env", "kde", {}),
+    "cpu_fetch_push": ("fetch_push", "env", "kde", {}),
     "cpu_pointmaze_long": ("pointmaze", "env", "kde", {}),
     "cpu_selectors_pointmaze": ("pointmaze", "env", "kde", {"selector": 5, "seed": 3}),
     "cpu_ablation_pointmaze": ("pointmaze", "mega", "kde", {"ablation": 4, "seed": 3}),
@@ -82,7 +83,7 @@ def test_preset_composes(preset):
     if preset.startswith("paper_"):  # the paper's agent and budget
         assert list(cfg.agent.hidden) == [512, 512, 512] and cfg.train.batch_size == 2000
         assert cfg.train.total_steps >= 1_000_000
-    if preset.startswith("cpu_"):
+    if preset.startswith("cpu_") and preset != "cpu_fetch_push":
         assert list(cfg.agent.hidden) == [128, 128] and cfg.train.batch_size == 256
         assert cfg.train.total_steps == (400_000 if preset.endswith("_long") else 150_000)
 
@@ -96,6 +97,13 @@ def test_paper_presets_carry_the_papers_settings():
         0.01,
         10,
         None,
+    )
+    push = _compose(["+experiment=cpu_fetch_push"])
+    assert (push.relabel, push.agent.action_noise, push.agent.epsilon, list(push.agent.hidden)) == (
+        "future_4",
+        0.2,
+        0.3,
+        [256, 256, 256],
     )
     antmaze = _compose(["+experiment=paper_antmaze"])
     assert (antmaze.agent.gamma, antmaze.train.optimize_every, antmaze.env.go_explore) == (0.99, 2, 0.01)
