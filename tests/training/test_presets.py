@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 
 from tests.training.test_train import SHORT_EPISODES, run
 from torchrl_mega.replay import RFAABRatios
-from torchrl_mega.training import setup_run
+from torchrl_mega.training import ConfigError, setup_run
 
 ROOT = Path(__file__).resolve().parents[2]
 CONF = ROOT / "conf"
@@ -214,3 +214,8 @@ def test_submitit_launcher_runs_a_job(tmp_path):
     # submitit's local executor runs the job the way the SLURM one would (pickled task, own process)
     multirun(tmp_path, "env=pointmaze", "hydra/launcher=submitit_local")
     assert len(list((tmp_path / "sweep").glob("*/checkpoint/state.pt"))) == 1
+
+
+def test_unknown_objective_is_one_clear_error(tmp_path):
+    with pytest.raises(ConfigError, match="train.objective='auc': choose one of test_success, best_"):
+        setup_run(_compose(["train.objective=auc"]), tmp_path, [])

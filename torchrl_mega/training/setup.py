@@ -12,6 +12,9 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_mega.training.checkpoint import find_checkpoint
 from torchrl_mega.training.factories import ConfigError, replay_capacity
 
+# what train.py can return to a sweeper (its run summary's keys)
+OBJECTIVES = ("test_success", "best_test_success", "mean_test_success")
+
 
 def setup_run(
     cfg: DictConfig, output_dir: Path, overrides: list[str] | None = None
@@ -35,6 +38,9 @@ def setup_run(
         cfg.resume = str(run_dir)
     else:  # fix the capacity in the config the checkpoints store, so a resume with more steps keeps it
         cfg.train.buffer_size = replay_capacity(cfg)
+    objective = cfg.train.get("objective", "test_success")
+    if objective not in OBJECTIVES:
+        raise ConfigError(f"train.objective={objective!r}: choose one of {', '.join(OBJECTIVES)}")
     if cfg.get("torch_threads"):
         torch.set_num_threads(int(cfg.torch_threads))
     random.seed(cfg.seed)
