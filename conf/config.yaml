@@ -31,6 +31,11 @@ train:
   mep: false                 # MEP baseline: sample trajectories by entropy-based priority (appendix C)
   buffer_size: null          # null: the whole run fits (the paper's buffer is unbounded)
   replay_on_device: false    # keep the replay storage on `device`
+  # What the replay stores per transition ("next.x" is ("next", "x")): what the losses, rfaab relabeling, the
+  # selectors and the metrics read. The transforms' per-step bookkeeping (go-explore counts, success flags,
+  # collector ids) stays out, so every replay sample gathers fewer fields. null: store everything.
+  replay_keys: [observation, desired_goal, achieved_goal, env_goal, action,
+                next.observation, next.desired_goal, next.achieved_goal, next.reward, next.done, next.terminated]
   eval_every: 5000
   eval_episodes: 30
   eval_envs: 10

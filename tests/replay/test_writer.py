@@ -94,3 +94,20 @@ def test_extend_returns_slots_of_incoming_rows():
     index = rb.writer.extend(batch)
     assert index.shape == (1, 6)
     assert index[0, :4].tolist() == [0, 1, 2, 3] and index[0, 4:].tolist() == [-1, -1]
+
+
+def test_keys_limit_what_is_stored_and_keep_the_bookkeeping():
+    rb = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(100), writer=RFAABWriter(keys=["x", ("next", "x"), "absent"])
+    )
+    batch = _toy_batch(2, 6, [3, 3])
+    batch.set(("next", "x"), batch["x"] + 1)
+    batch.set("noise", torch.zeros(2, 6, 1))
+    batch.set(("next", "noise"), torch.zeros(2, 6, 1))
+    rb.extend(batch)
+    stored = set(rb[:].keys(True, True))
+    assert stored == {"x", ("next", "x"), ("next", "done"), "episode", "episode_step", "episode_steps_left"}
+    assert rb[:]["next", "x"].sub(rb[:]["x"]).eq(1).all()
+    everything = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+    everything.extend(batch)
+    assert {"noise", ("next", "noise")} <= set(everything[:].keys(True, True))

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from tensordict import NestedKey, TensorDictBase
+from tensordict.utils import unravel_key
 from torchrl.data.replay_buffers.writers import Writer
 
 EPISODE_KEY = "episode"
@@ -33,6 +35,10 @@ class RFAABWriter(Writer):
 
     Args:
         done_key: the key marking the last transition of an episode. Defaults to ``("next", "done")``.
+        keys: the entries to store (``done_key`` and the bookkeeping are always stored); entries a batch
+            lacks are skipped. ``None`` (default) stores everything the collector hands over, including the
+            transforms' per-step bookkeeping that learning never reads: naming the keys the loss and the
+            relabeling read makes every replay sample gather fewer fields.
 
     Example:
         >>> import torch
@@ -46,9 +52,12 @@ class RFAABWriter(Writer):
         (6, [2, 1, 0, 2, 1, 0])
     """
 
-    def __init__(self, done_key: NestedKey = ("next", "done")) -> None:
+    def __init__(
+        self, done_key: NestedKey = ("next", "done"), keys: Sequence[NestedKey] | None = None
+    ) -> None:
         super().__init__()
         self.done_key = done_key
+        self.keys = None if keys is None else list(dict.fromkeys(unravel_key(k) for k in (*keys, done_key)))
         self._cursor = 0
         self._episodes = 0
         self._pending: list[list[TensorDictBase]] = []
@@ -64,7 +73,7 @@ class RFAABWriter(Writer):
             raise ValueError("RFAABWriter.extend expects a batch of transitions with a time dimension")
         rows = data.reshape(-1, data.shape[-1]) if data.ndim > 1 else data.unsqueeze(0)
         # "index" is what the buffer writes back into incoming batches; it is not part of a transition.
-        rows = rows.exclude("index")
+        rows = rows.exclude("index") if self.keys is None else rows.select(*self.keys, strict=False)
         if not self._pending:
             self._pending = [[] for _ in range(rows.shape[0])]
         elif len(self._pending) != rows.shape[0]:
@@ -181,4 +190,5 @@ class RFAABWriter(Writer):
         self.load_state_dict({**meta, "pending": pending})
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(cursor={self._cursor}, episodes={self._episodes})"
+        keys = "" if self.keys is None else f", keys={self.keys}"
+        return f"{type(self).__name__}(cursor={self._cursor}, episodes={self._episodes}{keys})"

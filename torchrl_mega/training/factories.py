@@ -159,10 +159,11 @@ def make_replay(cfg: DictConfig, relabeler: RFAABSampler) -> TensorDictReplayBuf
     if cfg.train.get("mep", False):
         sampler = MEPSampler(int(cfg.env.max_episode_steps), relabel=relabeler.relabel)
     storage_device = cfg.device if cfg.train.get("replay_on_device", False) else "cpu"
+    keys = cfg.train.get("replay_keys")
     return TensorDictReplayBuffer(
         storage=LazyTensorStorage(int(size), device=storage_device),
         sampler=sampler,
-        writer=RFAABWriter(),
+        writer=RFAABWriter(keys=None if keys is None else [tuple(str(k).split(".")) for k in keys]),
         batch_size=int(cfg.train.batch_size),
     )
 
