@@ -2,9 +2,11 @@
 
 from pathlib import Path
 
+import pytest
 from hydra import compose, initialize_config_dir
 
 from torchrl_mega.training import (
+    ConfigError,
     make_agent,
     make_eval_env,
     make_relabeler,
@@ -57,3 +59,8 @@ def test_null_stores_everything_the_env_hands_over():
     }
     assert cfg.train.replay_keys is None
     assert default | BOOKKEEPING | {"next.goal_reached_count", "next.is_success"} <= keys
+
+
+def test_a_misspelt_key_is_a_one_line_config_error():
+    with pytest.raises(ConfigError, match=r"train.replay_keys: \['next.obsrvation'\].*fix the names"):
+        stored_keys(["train.replay_keys=[observation,next.obsrvation]"])

@@ -77,6 +77,7 @@ def test_short_run_writes_logs_and_checkpoint(tmp_path):
         ("selector=nope", "unknown selector 'nope'"),
         ("+experiment=paper_nope", "unknown experiment 'paper_nope'"),
         ("ablation=no_goexp", "unknown ablation 'no_goexp'"),
+        ("train.replay_keys=[observation,actoin]", "train.replay_keys: ['actoin'] are not entries"),
     ],
 )
 def test_bad_input_gets_one_clear_line(tmp_path, arg, needle):

@@ -73,7 +73,34 @@ def make_train_env(cfg: DictConfig, selector: GoalSelector, reward_fn) -> Transf
     )
     if go_explore is not None:
         env.append_transform(go_explore)
+    _check_replay_keys(cfg, env)
     return env
+
+
+def _replay_keys(cfg: DictConfig) -> list[tuple[str, ...]] | None:
+    keys = cfg.train.get("replay_keys")
+    return None if keys is None else [tuple(str(k).split(".")) for k in keys]
+
+
+def _check_replay_keys(cfg: DictConfig, env: EnvBase) -> None:
+    """A misspelt ``train.replay_keys`` entry is a config error now, not a KeyError in the loss later."""
+    keys = _replay_keys(cfg)
+    if keys is None:
+        return
+
+    def names(*specs) -> set[tuple[str, ...]]:
+        return {(k,) if isinstance(k, str) else tuple(k) for spec in specs for k in spec.keys(True, True)}
+
+    obs, done = env.full_observation_spec, env.full_done_spec
+    root = names(obs, env.full_action_spec, done)
+    after = {("next", *k) for k in names(obs, env.full_reward_spec, done)}
+    unknown = [".".join(k) for k in keys if k not in root | after]
+    if unknown:
+        known = ", ".join(sorted(".".join(k) for k in root | after))
+        raise ConfigError(
+            f"train.replay_keys: {unknown} are not entries of the training transitions (they are: {known}); "
+            "fix the names or set train.replay_keys=null to store everything"
+        )
 
 
 def make_eval_env(cfg: DictConfig) -> EnvBase:
@@ -159,11 +186,10 @@ def make_replay(cfg: DictConfig, relabeler: RFAABSampler) -> TensorDictReplayBuf
     if cfg.train.get("mep", False):
         sampler = MEPSampler(int(cfg.env.max_episode_steps), relabel=relabeler.relabel)
     storage_device = cfg.device if cfg.train.get("replay_on_device", False) else "cpu"
-    keys = cfg.train.get("replay_keys")
     return TensorDictReplayBuffer(
         storage=LazyTensorStorage(int(size), device=storage_device),
         sampler=sampler,
-        writer=RFAABWriter(keys=None if keys is None else [tuple(str(k).split(".")) for k in keys]),
+        writer=RFAABWriter(keys=_replay_keys(cfg)),  # train.replay_keys: what learning reads
         batch_size=int(cfg.train.batch_size),
     )
 
