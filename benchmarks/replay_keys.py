@@ -11,8 +11,7 @@ the default ``train.replay_keys`` and with ``train.replay_keys=null`` (every ent
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
+import sys
 import warnings
 from pathlib import Path
 
@@ -28,6 +27,9 @@ from torchrl_mega.training import (
     make_selector,
     make_train_env,
 )
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from relabel_vs_her import time_sample  # noqa: E402  (median ms of sample(batch), after 5 warm-up calls)
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
@@ -50,18 +52,6 @@ def filled_replay(env_name: str, size: int, overrides: list[str]):
     return replay
 
 
-def median_ms(replay, batch: int, repeats: int) -> float:
-    warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")  # sample(batch) on purpose
-    for _ in range(5):
-        replay.sample(batch)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        replay.sample(batch)
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="pointmaze")
@@ -71,6 +61,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")  # sample(batch) on purpose
 
     rows = []
     for label, overrides in (
@@ -81,7 +72,7 @@ def main() -> None:
         data = replay.storage._storage
         fields = list(data.keys(True, True))
         per_transition = sum(data.get(k)[0].numel() * data.get(k).element_size() for k in fields)
-        times = [median_ms(replay, batch, args.repeats) for batch in args.batch]
+        times = [time_sample(replay, batch, args.repeats) for batch in args.batch]
         rows.append((label, len(fields), per_transition, times))
         del replay, data
 

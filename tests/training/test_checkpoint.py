@@ -1,7 +1,5 @@
 """Checkpoint round trip through the factories: the restored run equals the saved one."""
 
-from pathlib import Path
-
 import torch
 from hydra import compose, initialize_config_dir
 
@@ -10,28 +8,12 @@ from torchrl_mega.training import (
     RunProgress,
     find_checkpoint,
     load_checkpoint,
-    make_agent,
-    make_eval_env,
-    make_relabeler,
-    make_replay,
-    make_reward_fn,
-    make_selector,
     restore_training_state,
     save_checkpoint,
     training_state,
 )
 
-CONF = str(Path(__file__).resolve().parents[2] / "conf")
-
-
-def build(cfg):
-    reward_fn = make_reward_fn(cfg)
-    env = make_eval_env(cfg)
-    agent = make_agent(cfg, env)
-    relabeler = make_relabeler(cfg, reward_fn)
-    replay = make_replay(cfg, relabeler)
-    selector = make_selector(cfg, replay=replay, agent=agent, reward_fn=reward_fn, env=env)
-    return env, agent, replay, selector
+from .conftest import CONF, build
 
 
 def test_save_and_restore_everything(tmp_path):
@@ -47,7 +29,7 @@ def test_save_and_restore_everything(tmp_path):
                 "train.eval_envs=2",
             ],
         )
-    env, agent, replay, selector = build(cfg)
+    _, env, agent, replay, selector = build(cfg)
     # one env's 3 full episodes and half of a fourth: the half stays pending in the writer
     data = env.rollout(175, break_when_any_done=False)
     replay.extend(data)
@@ -62,7 +44,7 @@ def test_save_and_restore_everything(tmp_path):
     stateful = {"agent": agent, "selector": selector, "schedule": schedule, "progress": progress}
     save_checkpoint(tmp_path, training_state({"note": "x"}, **stateful), replay)
 
-    env2, agent2, replay2, selector2 = build(cfg)
+    _, env2, agent2, replay2, selector2 = build(cfg)
     schedule2, progress2 = OptimizationSchedule(2, min_buffer=0), RunProgress()
     state = load_checkpoint(find_checkpoint(tmp_path), replay2)
     restore_training_state(state, agent=agent2, selector=selector2, schedule=schedule2, progress=progress2)

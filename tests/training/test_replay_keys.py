@@ -1,33 +1,19 @@
 """The training replay stores train.replay_keys (plus the writer's bookkeeping), and everything when null."""
 
-from pathlib import Path
-
 import pytest
 from hydra import compose, initialize_config_dir
 
-from torchrl_mega.training import (
-    ConfigError,
-    make_agent,
-    make_eval_env,
-    make_relabeler,
-    make_replay,
-    make_reward_fn,
-    make_selector,
-    make_train_env,
-)
+from torchrl_mega.training import ConfigError, make_train_env
 
-CONF = str(Path(__file__).resolve().parents[2] / "conf")
+from .conftest import CONF, build
+
 BOOKKEEPING = {"episode", "episode_step", "episode_steps_left"}
 
 
 def stored_keys(overrides):
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose("config", overrides=["env=pointmaze", "selector=mega", "train.num_envs=2", *overrides])
-    reward_fn = make_reward_fn(cfg)
-    env = make_eval_env(cfg)
-    agent = make_agent(cfg, env)
-    replay = make_replay(cfg, make_relabeler(cfg, reward_fn))
-    selector = make_selector(cfg, replay=replay, agent=agent, reward_fn=reward_fn, env=env)
+    reward_fn, _, _, replay, selector = build(cfg)
     train_env = make_train_env(cfg, selector, reward_fn)
     train_env.set_seed(0)
     replay.extend(train_env.rollout(int(cfg.env.max_episode_steps), break_when_any_done=False))

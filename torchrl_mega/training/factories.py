@@ -92,13 +92,13 @@ def _check_replay_keys(cfg: DictConfig, env: EnvBase) -> None:
         return {(k,) if isinstance(k, str) else tuple(k) for spec in specs for k in spec.keys(True, True)}
 
     obs, done = env.full_observation_spec, env.full_done_spec
-    root = names(obs, env.full_action_spec, done)
-    after = {("next", *k) for k in names(obs, env.full_reward_spec, done)}
-    unknown = [".".join(k) for k in keys if k not in root | after]
+    known = names(obs, env.full_action_spec, done)
+    known |= {("next", *k) for k in names(obs, env.full_reward_spec, done)}
+    unknown = [".".join(k) for k in keys if k not in known]
     if unknown:
-        known = ", ".join(sorted(".".join(k) for k in root | after))
+        valid = ", ".join(sorted(".".join(k) for k in known))
         raise ConfigError(
-            f"train.replay_keys: {unknown} are not entries of the training transitions (they are: {known}); "
+            f"train.replay_keys: {unknown} are not entries of the training transitions (they are: {valid}); "
             "fix the names or set train.replay_keys=null to store everything"
         )
 
