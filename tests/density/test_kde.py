@@ -223,7 +223,8 @@ def test_tensordict_forward_and_entropy():
         KDEDensity(in_keys=["achieved_goal", "desired_goal"])
     entropy = kde.entropy(x[:200])
     assert entropy.ndim == 0
-    torch.testing.assert_close(entropy, -kde.log_prob(x[:200]).mean())
+    # in goal units: the z-scored log-density plus the log-std of the normalisation
+    torch.testing.assert_close(entropy, -kde.log_prob(x[:200]).mean() + kde.std.log().sum())
     # In raw coordinates a wider Gaussian has the larger entropy estimate, close to the true values
     # (2-D: 1 + log(2 pi) + 2 log sigma), the KDE's smoothing adding a little.
     g = torch.Generator().manual_seed(13)
@@ -251,3 +252,35 @@ def test_device_and_dtype_conversion():
         out = kde.log_prob(q.double().cuda())
         assert out.device.type == "cuda"
         torch.testing.assert_close(out.cpu(), ref, rtol=1e-9, atol=1e-9)
+
+
+def test_entropy_in_goal_units_from_the_kdes_own_samples():
+    # The reference's metric: 500 draws from the fitted KDE itself, -mean log p + sum log std. Uniform goals
+    # on [0, 1]^2 and on [0, 10]^2 give log(1) and log(100) (plus the kernel's smoothing), not one value.
+    g = torch.Generator().manual_seed(3)
+    values = []
+    for side in (1.0, 10.0):
+        kde = KDEDensity(bandwidth=0.1)
+        kde.fit(torch.rand(10_000, 2, generator=g, dtype=torch.float64) * side)
+        values.append(float(kde.entropy(num_samples=2000, generator=g)))
+        assert abs(values[-1] - 2 * math.log(side)) < 0.15
+    assert values[1] - values[0] == pytest.approx(2 * math.log(10.0), abs=0.1)
+
+
+@pytest.mark.parametrize("kernel", ["gaussian", "exponential"])
+def test_samples_follow_the_kde(kernel):
+    # draws from one fitted point spread like the kernel: Gaussian std h, exponential mean radius D h
+    kde = KDEDensity(kernel=kernel, bandwidth=0.2, normalize=False)
+    kde.fit(torch.zeros(1, 3, dtype=torch.float64))
+    draws = kde.sample(50_000, generator=torch.Generator().manual_seed(0))
+    assert draws.shape == (50_000, 3)
+    if kernel == "gaussian":
+        torch.testing.assert_close(
+            draws.std(0), torch.full((3,), 0.2, dtype=torch.float64), atol=5e-3, rtol=0
+        )
+    else:
+        assert float(draws.norm(dim=1).mean()) == pytest.approx(3 * 0.2, abs=5e-3)
+    # their -mean log p is the kernel's own entropy (Gaussian: D/2 log(2 pi e h^2))
+    if kernel == "gaussian":
+        true = 1.5 * math.log(2 * math.pi * math.e * 0.04)
+        assert float(kde.entropy(draws)) == pytest.approx(true, abs=0.02)

@@ -71,3 +71,27 @@ def test_clear_errors():
     listed.extend([1, 2])
     with pytest.raises(TypeError, match="tensor storage"):
         stored(listed)
+
+
+def test_union_with_the_just_ended_episode_is_uniform():
+    # 10 stored goals 0..9, and per env a just-ended episode (env 0: 5 goals 10..14; env 1: 2 goals 20, 21;
+    # env 2: none yet): each env draws uniformly over its own union (15, 12 and 10 goals)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+    rb.extend(TensorDict({("next", "achieved_goal"): torch.arange(10.0).reshape(10, 1)}, [10]))
+    recent = torch.zeros(3, 6, 1)
+    recent[0, :5, 0] = torch.arange(10.0, 15.0)
+    recent[1, :2, 0] = torch.tensor([20.0, 21.0])
+    recent[1, 2:, 0] = -1.0  # beyond the length: never drawn
+    cand = sample_candidates(rb, 3, 6000, recent=recent, recent_lengths=torch.tensor([5, 2, 0]))
+    assert cand.shape == (3, 6000, 1)
+    for env, pool in enumerate([range(15), [*range(10), 20, 21], range(10)]):
+        values = cand[env, :, 0].long()
+        assert set(values.tolist()) == set(pool)
+        counts = np.array([(values == v).sum().item() for v in pool])
+        assert stats.chisquare(counts).pvalue > 1e-3
+    # an empty buffer: the recent goals alone
+    empty = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    only = sample_candidates(empty, 1, 500, recent=recent[:1], recent_lengths=torch.tensor([5]))
+    assert set(only.reshape(-1).tolist()) == set(range(10, 15))
+    with pytest.raises(RuntimeError, match="no stored goals"):
+        sample_candidates(empty, 1, 10, recent=recent[2:], recent_lengths=torch.tensor([0]))

@@ -91,7 +91,8 @@ def test_env_goal_kept_only_if_its_q_passes_the_cutoff(pointmaze_replay, agent):
     obs, ag = starts(pointmaze_replay, 6)
     env_goal = sample_stored(pointmaze_replay, 6) + torch.randn(6, 2)  # distinct per env
     q_env = agent.q_value(obs, env_goal).squeeze(-1)
-    selector.cutoff.value.fill_(float(q_env.median()))
+    middle = q_env.sort().values[2:4].mean()  # between two Q-values: no float tie with the batched call
+    selector.cutoff.value.fill_(float(middle))
     goals = selector.select(obs, env_goal, ag)
     passes = q_env >= float(selector.cutoff.value)
     assert passes.any() and (~passes).any()

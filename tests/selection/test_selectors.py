@@ -18,6 +18,8 @@ from torchrl_mega.selection import (
 )
 from torchrl_mega.selection.candidates import sample_stored, stored
 
+from .conftest import make_agent
+
 
 def starts(replay, n=4):
     """First observations, env goals and first achieved goals of ``n`` stored episodes."""
@@ -162,9 +164,11 @@ def test_density_refit_cadence_and_entropy(pointmaze_replay):
         density.maybe_fit(step)
         if not torch.equal(before, density.model.samples):
             fitted_at.append(step)
-    assert fitted_at == [2, 4, 6] and int(density.fits) == 3
+    # counted from the first optimisation step, as the reference: 1, 3, 5, 7
+    assert fitted_at == [1, 3, 5, 7] and int(density.fits) == 4
     assert density.model.samples.shape == (500, 2)
-    # entropy estimated at the 2nd fit: -mean log p of 500 fresh samples, close to the stored goals' value
+    # entropy estimated at fits 1 and 3 in goal units, from the KDE's own samples: close to the value on the
+    # stored goals
     reference = float(density.model.entropy(stored(pointmaze_replay)))
     assert abs(density.metrics()["ag_entropy"] - reference) < 0.5
 
@@ -211,3 +215,72 @@ def test_state_dict_round_trip(pointmaze_replay, agent, make_model):
     assert torch.allclose(fresh.density.log_prob(x), selector.density.log_prob(x))
     # the agent is referenced, not saved with the selector
     assert not any(k.startswith("agent") for k in selector.state_dict())
+
+
+def near_start_replay(num: int = 200) -> TensorDictReplayBuffer:
+    """A buffer whose achieved goals all lie near PointMaze's start."""
+    from tensordict import TensorDict
+
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1000))
+    g = torch.Generator().manual_seed(1)
+    rb.extend(TensorDict({("next", "achieved_goal"): 0.1 * torch.rand(num, 2, generator=g)}, [num]))
+    return rb
+
+
+def test_mega_picks_from_the_just_ended_episode():
+    # stored goals near the start; the episode that just ended in each env went far (around (5, 5)) and is
+    # not yet stored: it competes as a candidate and, being the lowest density, is picked
+    rb = near_start_replay()
+    selector = MEGASelector(rb, density=ReplayDensity(KDEDensity(), rb, fit_samples=1000))
+    selector.optimization_step(1)
+    recent = 5.0 + 0.1 * torch.rand(4, 50, 2)
+    start = torch.zeros(4, 2)
+    goals = selector.select(start, start, start, recent=recent, recent_lengths=torch.full((4,), 50))
+    assert bool((goals > 4.9).all()), goals
+    for i in range(4):  # each env picked from its own episode
+        assert bool((recent[i] == goals[i]).all(-1).any())
+    # without the ended episode it could only pick a stored goal
+    assert bool((selector.select(start, start, start) < 0.2).all())
+
+
+def test_density_is_fitted_once_before_the_first_selection():
+    rb = near_start_replay()
+    density = ReplayDensity(KDEDensity(), rb, fit_samples=1000)
+    selector = MEGASelector(rb, density=density)
+    assert not density.fitted
+    start = torch.zeros(2, 2)
+    selector.select(start, start, start)  # no optimisation step yet
+    assert density.fitted and int(density.fits) == 1
+    # MEGA's argmin is taken (not a uniform pick): the chosen goal is the candidate of lowest density
+    ctx = selector.last
+    log_p = density.log_prob(ctx.goals)
+    assert torch.equal(ctx.index, log_p.argmin(1))
+    # with an empty buffer, the forced fit uses the just-ended episodes' goals
+    empty = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    density = ReplayDensity(KDEDensity(), empty, fit_samples=500)
+    selector = MEGASelector(empty, density=density)
+    recent = torch.rand(2, 30, 2)
+    goals = selector.select(start, start, start, recent=recent, recent_lengths=torch.tensor([30, 10]))
+    assert density.fitted and density.model.samples.shape == (500, 2)
+    assert bool((recent[0] == goals[0]).all(-1).any()) and bool((recent[1, :10] == goals[1]).all(-1).any())
+
+
+@pytest.mark.parametrize("cls", [DiverseSelector, AchievedSelector])
+def test_sampling_selectors_draw_by_abs_q_when_all_candidates_are_invalid(cls, pointmaze_replay):
+    torch.manual_seed(0)
+    agent = make_agent()
+    kwargs = {"density": ReplayDensity(KDEDensity(), pointmaze_replay)} if cls is DiverseSelector else {}
+    selector = cls(pointmaze_replay, agent, cutoff=QCutoff(0.98, 50), **kwargs)
+    selector.optimization_step(1)
+    selector.cutoff.value.fill_(10.0)  # nothing passes
+    obs, env_goal, ag = starts(pointmaze_replay, 1)
+    picks, expected, lowest = [], [], []
+    for _ in range(400):
+        selector.select(obs, env_goal, ag)
+        q = selector.last.q[0].abs().double()
+        picks.append(q[selector.last.index[0]])
+        expected.append((q * q).sum() / q.sum())  # E|Q| of a draw in proportion to |Q|
+        lowest.append(q.min())  # what "highest Q" (the argmin selectors' rule) would give
+    picks, expected = torch.stack(picks), torch.stack(expected)
+    assert float((picks.mean() - expected.mean()).abs()) < 4 * float(picks.std()) / 400**0.5
+    assert float(picks.mean()) > float(torch.stack(lowest).mean()) + 8 * float(picks.std()) / 400**0.5

@@ -85,8 +85,9 @@ def test_goals_stick_and_tracking_follows_them(reward_fn):
             reached = offset == 0
             length = e - s + 1
             count = td["next", "goal_reached_count"][env, s : e + 1].squeeze(-1)
-            expected = torch.arange(1, length + 1) if reached else torch.zeros(length, dtype=torch.long)
-            assert count.tolist() == expected.tolist()
+            # the reference counts no achievement on the step that ends the episode
+            expected = torch.arange(1, length + 1).clamp_max(length - 1) if reached else torch.zeros(length)
+            assert count.tolist() == expected.long().tolist()
             assert td["goal_reached_count"][env, s].item() == 0  # reset at episode start
             assert bool((td["next", "goal_reached"][env, s : e + 1] == reached).all())
             assert td["next", "intrinsic_success"][env, e].item() == reached
@@ -122,3 +123,84 @@ def test_episode_end_gets_success_start_and_goal(reward_fn):
     assert len(got) == len(expected) == int(done.sum())
     for (f1, o1, g1), (f2, o2, g2) in zip(got, expected, strict=True):
         assert f1 == f2 and torch.equal(o1, o2) and torch.equal(g1, g2)
+
+
+class RecordingSelector(ScriptedSelector):
+    """ScriptedSelector that also records the just-ended episodes it is handed."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.recent: list[tuple[torch.Tensor | None, torch.Tensor | None]] = []
+
+    def select(self, observation, desired_goal, achieved_goal, *, recent=None, recent_lengths=None):
+        self.recent.append((recent, recent_lengths))
+        return super().select(observation, desired_goal, achieved_goal)
+
+
+def test_reset_hands_the_just_ended_episode_to_the_selector(reward_fn):
+    selector = RecordingSelector()
+    env = make_train_env(selector, reward_fn, LENGTHS)
+    env.set_seed(0)
+    td = env.rollout(STEPS, stand_still, break_when_any_done=False)
+    done = td["next", "done"].squeeze(-1)
+    assert selector.recent[0] == (None, None)  # the first reset: no episode has ended yet
+    call = 1
+    for t in range(STEPS - 1):
+        ended = done[:, t].nonzero().squeeze(-1).tolist()
+        if not ended:
+            continue
+        recent, lengths = selector.recent[call]
+        call += 1
+        for row, env_index in enumerate(ended):
+            s = max(s for s, e in segments(done[env_index]) if e == t)
+            episode = td["next", "achieved_goal"][env_index, s : t + 1]
+            assert int(lengths[row]) == t + 1 - s
+            assert torch.equal(recent[row, : t + 1 - s], episode)
+    assert call == len(selector.recent)
+
+
+def test_three_argument_selectors_still_work(reward_fn):
+    _, selector, td = rollout(reward_fn)  # ScriptedSelector.select takes no recent goals
+    assert len(selector.calls) > 1
+
+
+def test_mega_through_the_transform_picks_from_the_episode_that_just_ended(reward_fn):
+    # The buffer only holds goals far from the start; the first 5-step episodes stay near the start and are
+    # not stored yet when the envs reset. MEGA must pick the next goals from those episodes.
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from torchrl_mega.density import KDEDensity
+    from torchrl_mega.selection import MEGASelector, ReplayDensity
+
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+    rb.extend(TensorDict({("next", "achieved_goal"): 6.0 + 0.1 * torch.rand(20, 2)}, [20]))
+    selector = MEGASelector(rb, density=ReplayDensity(KDEDensity(), rb, fit_samples=500))
+    env = make_train_env(selector, reward_fn, (5, 5))
+    env.set_seed(0)
+    td = env.rollout(6, break_when_any_done=False)  # random actions; both envs reset after step 5
+    episodes = td["next", "achieved_goal"][:, :5]
+    new_goals = td["desired_goal"][:, 5]
+    for i in range(2):
+        assert bool((episodes[i] == new_goals[i]).all(-1).any()), "MEGA did not pick its env's frontier"
+
+
+def test_achievement_on_the_last_step_does_not_count(reward_fn):
+    # goal = the start shifted by (0.5, 0): standing still never reaches it; one step of +0.5 on the last
+    # step reaches it just as the episode ends -> no intrinsic success, no go-explore count
+    class Shifted(GoalSelector):
+        def select(self, observation, desired_goal, achieved_goal, **_):
+            return achieved_goal + torch.tensor([0.5, 0.0])
+
+    env = make_train_env(Shifted(), reward_fn, (3, 3))
+    env.set_seed(0)
+    td = env.reset()
+    actions = [torch.zeros(2, 2), torch.zeros(2, 2), torch.tensor([[0.5, 0.0], [0.0, 0.0]])]
+    out = []
+    for a in actions:
+        td = env.step(td.set("action", a))
+        out.append(td["next"].clone())
+        td = env.step_mdp(td)
+    last = out[-1]
+    assert bool(last["goal_reached"][0]) and bool(last["done"][0])  # reached, on the episode's last step
+    assert not bool(last["intrinsic_success"][0]) and int(last["goal_reached_count"][0]) == 0

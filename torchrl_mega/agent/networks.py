@@ -18,8 +18,14 @@ def make_mlp(
     hidden: Sequence[int] = (512, 512, 512),
     layer_norm: bool = True,
     activation: type[nn.Module] = nn.GELU,
+    output_gain: float = 0.1,
 ) -> nn.Sequential:
-    """``hidden`` blocks of Linear -> LayerNorm -> activation, then a Linear head; orthogonal init."""
+    """``hidden`` blocks of Linear -> LayerNorm -> activation, then a Linear head; orthogonal init.
+
+    Hidden layers get orthogonal weights of gain 1, the head orthogonal weights of gain ``output_gain``
+    (0.1, as the reference implementation: the first actions and Q-values start near 0, so early Q-values
+    are not dominated by an arbitrary large head); all biases 0.
+    """
     layers: list[nn.Module] = []
     width = in_features
     for h in hidden:
@@ -28,7 +34,7 @@ def make_mlp(
     layers.append(nn.Linear(width, out_features))
     for m in layers:
         if isinstance(m, nn.Linear):
-            nn.init.orthogonal_(m.weight)
+            nn.init.orthogonal_(m.weight, gain=output_gain if m is layers[-1] else 1.0)
             nn.init.zeros_(m.bias)
     return nn.Sequential(*layers)
 

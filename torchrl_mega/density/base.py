@@ -141,8 +141,17 @@ class DensityModel(TensorDictModuleBase):
         tensordict.set(self.out_keys[0], self.log_prob(tensordict.get(self.in_keys[0])))
         return tensordict
 
+    def log_scale(self) -> float:
+        """``sum(log std)`` of the z-scoring the model's log-density lives in (0 when it models raw goals):
+        what turns an entropy of z-scored goals into one of the goals themselves."""
+        return 0.0
+
     def entropy(self, samples: torch.Tensor) -> torch.Tensor:
-        """Monte Carlo entropy estimate ``-mean(log_prob(samples))`` (the paper's achieved-goal entropy).
+        """Monte Carlo entropy in goal units: ``-mean(log_prob(samples)) + log_scale()``.
+
+        Without the ``log_scale`` term a model on z-scored goals gives the same value however far the goals
+        spread (uniform goals on ``[0, 1]^2`` and on ``[0, 10]^2`` alike); with it, the values of runs and
+        selectors can be compared (appendix Figure 11, middle).
 
         Args:
             samples: points of shape ``[..., D]``, ideally fresh samples of the modelled distribution.
@@ -150,7 +159,7 @@ class DensityModel(TensorDictModuleBase):
         Returns:
             A 0-dim tensor.
         """
-        return -self.log_prob(samples).mean()
+        return -self.log_prob(samples).mean() + self.log_scale()
 
     def _check_samples(
         self, samples: torch.Tensor, dim: int | None = None, min_rows: int = 1
@@ -330,6 +339,9 @@ class OnlineDensityModel(DensityModel):
     @torch.no_grad()
     def _log_prob(self, x: torch.Tensor) -> torch.Tensor:
         return self._score(self._normalize(x.to(self._dtype())))
+
+    def log_scale(self) -> float:
+        return float(self.input_stats.std.log().sum()) if self.normalize else 0.0
 
     def get_extra_state(self) -> dict[str, Any]:
         return {"optimizer": self.optimizer.state_dict()}

@@ -233,6 +233,51 @@ class KDEDensity(DensityModel):
                 out[start : start + rows] = _floored_logsumexp_(dist.mul_(-1.0 / h)) + offset
         return out
 
+    def log_scale(self) -> float:
+        return float(self.std.double().log().sum()) if self.fitted and self.normalize else 0.0
+
+    @torch.no_grad()
+    def sample(self, num: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """``num`` raw goals drawn from the KDE itself: a random fitted point plus kernel noise ``[num, D]``.
+
+        The noise is drawn in the z-scored space (bandwidth ``h``): Gaussian ``h * N(0, I)``; exponential
+        (density proportional to ``exp(-|u| / h)``), a uniform direction times a radius ``~ Gamma(D, h)``.
+        """
+        if not self.fitted:
+            raise RuntimeError("KDEDensity.sample was called before fit().")
+        n, dim = self.samples.shape
+        device, dtype = self.samples.device, self.samples.dtype
+        index = torch.randint(n, (num,), device=device, generator=generator)
+        noise = torch.randn(num, dim, device=device, dtype=dtype, generator=generator)
+        if self.kernel == "exponential":
+            # radial density r^(D-1) exp(-r / h): Gamma(D, scale h), as a sum of D exponentials
+            radius = -torch.rand(num, dim, device=device, dtype=dtype, generator=generator).log().sum(1)
+            noise = noise / noise.norm(dim=1, keepdim=True) * radius[:, None]
+        z = self.samples[index] + self.bandwidth * noise
+        return z * self.std + self.mean
+
+    def entropy(
+        self,
+        samples: torch.Tensor | None = None,
+        num_samples: int = 500,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """Entropy of the goals in goal units, ``-mean(log_prob(x)) + sum(log std)``.
+
+        Without ``samples``, ``x`` are ``num_samples`` draws from the KDE itself (:meth:`sample`), as the
+        reference estimates the achieved-goal entropy it logs (500 every 250 fits).
+
+        Example:
+            >>> import math, torch
+            >>> kde = KDEDensity(bandwidth=0.1)
+            >>> _ = kde.fit(torch.rand(5000, 2) * 10)  # uniform on [0, 10]^2: entropy log(100) = 4.6
+            >>> abs(float(kde.entropy(num_samples=2000)) - math.log(100)) < 0.3
+            True
+        """
+        if samples is None:
+            samples = self.sample(num_samples, generator=generator)
+        return super().entropy(samples)
+
     def extra_repr(self) -> str:
         return (
             f"kernel={self.kernel!r}, bandwidth={self.bandwidth}, normalize={self.normalize}, "

@@ -86,3 +86,7 @@ class RNDDensity(OnlineDensityModel):
 
     def _score(self, z: torch.Tensor) -> torch.Tensor:
         return -self._error(z)
+
+    def log_scale(self) -> float:
+        # the score is a negative prediction error, not a log-density: no change of units applies
+        return 0.0

@@ -17,7 +17,13 @@ class GoalSelector(nn.Module):
     """
 
     def select(
-        self, observation: torch.Tensor, desired_goal: torch.Tensor, achieved_goal: torch.Tensor
+        self,
+        observation: torch.Tensor,
+        desired_goal: torch.Tensor,
+        achieved_goal: torch.Tensor,
+        *,
+        recent: torch.Tensor | None = None,
+        recent_lengths: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Returns goals ``[n, G]`` for ``n`` envs starting an episode.
 
@@ -25,6 +31,12 @@ class GoalSelector(nn.Module):
             observation: first observations ``[n, obs_dim]`` (raw, unnormalised).
             desired_goal: the environment's desired goals ``[n, G]``.
             achieved_goal: the goals achieved at the first state ``[n, G]``.
+
+        Keyword Args:
+            recent: ``[n, L, G]`` the achieved goals of the episode that has just ended in each env (the
+                first ``recent_lengths[i]`` of row ``i``), not yet in the replay buffer: candidate selectors
+                add them to their pool, as the reference does (it stores an episode before selecting).
+            recent_lengths: ``[n]`` their lengths (0 where no episode has ended yet).
         """
         raise NotImplementedError
 
@@ -62,5 +74,5 @@ class EnvGoalSelector(GoalSelector):
         True
     """
 
-    def select(self, observation, desired_goal, achieved_goal):
+    def select(self, observation, desired_goal, achieved_goal, *, recent=None, recent_lengths=None):
         return desired_goal

@@ -24,6 +24,7 @@ __all__ = [
     "num_stored",
     "sample_candidates",
     "sample_stored",
+    "sample_with_recent",
     "stored",
     "stored_index",
 ]
@@ -127,16 +128,80 @@ def sample_stored(
     return out[0] if single else out
 
 
+def sample_with_recent(
+    replay: ReplayBuffer,
+    num: int,
+    recent: torch.Tensor,
+    recent_lengths: torch.Tensor,
+    key: NestedKey = NEXT_ACHIEVED_KEY,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    """``num`` goals per row drawn uniformly with replacement from the union of the stored goals and that
+    row's own recent goals: ``[n, num, G]``.
+
+    Row ``i``'s pool is the ``len(replay)`` stored entries plus ``recent[i, :recent_lengths[i]]``; each is
+    equally likely. This is how a just-ended episode, which a TorchRL collector has not yet handed to the
+    buffer when the env resets, joins the candidate pool as the reference's does (it stores an episode the
+    moment it ends, before selecting that env's next goal).
+
+    Args:
+        replay: a replay buffer over a tensor storage (may be empty).
+        num: draws per row.
+        recent: ``[n, L, G]`` recent goals per row (only the first ``recent_lengths[i]`` of row ``i`` count).
+        recent_lengths: ``[n]`` integer lengths.
+        key: the stored entry. Defaults to ``("next", "achieved_goal")``.
+        device: device of the result. Defaults to ``recent``'s.
+
+    Raises:
+        RuntimeError: a row's pool is empty (empty buffer and no recent goals in that row).
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.zeros(4, 2)}, [4]))
+        >>> recent = torch.ones(1, 50, 2)  # an episode of 50 goals at (1, 1) that just ended
+        >>> goals = sample_with_recent(rb, 10_000, recent, torch.tensor([50]))
+        >>> round(float((goals[..., 0] == 1).float().mean()), 1)  # 50 of the 54 goals in the pool
+        0.9
+    """
+    device = torch.device(device) if device is not None else recent.device
+    n_stored = len(replay)
+    lengths = recent_lengths.to(device=device, dtype=torch.long)
+    total = lengths + n_stored
+    if n_stored == 0 and not bool((total > 0).all()):
+        raise RuntimeError("no stored goals and no recent goals to sample candidates from")
+    rows = recent.shape[0]
+    # uniform integers in [0, total_i): floor(U * total_i), clamped against U * total rounding up to total
+    u = torch.rand(rows, num, device=device, dtype=torch.float64)
+    index = (u * total[:, None]).floor().long().minimum(total[:, None] - 1)
+    from_recent = index >= n_stored
+    recent = recent.to(device)
+    recent_index = (index - n_stored).clamp(0, max(recent.shape[1] - 1, 0))
+    picked_recent = recent.gather(1, recent_index[..., None].expand(rows, num, recent.shape[-1]))
+    if n_stored == 0:
+        return picked_recent
+    values = stored(replay, key)
+    picked_stored = values[index.clamp_max(n_stored - 1).to(values.device)].to(device=device)
+    return torch.where(from_recent[..., None], picked_recent.to(picked_stored.dtype), picked_stored)
+
+
 def sample_candidates(
     replay: ReplayBuffer,
     num_envs: int,
     num_candidates: int = 100,
     key: NestedKey = NEXT_ACHIEVED_KEY,
     device: torch.device | str | None = None,
+    recent: torch.Tensor | None = None,
+    recent_lengths: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """``num_candidates`` goal candidates for each of ``num_envs`` envs: ``[num_envs, num_candidates, G]``.
 
-    Each env gets its own independent draw, uniform with replacement over all stored achieved goals.
+    Each env gets its own independent draw, uniform with replacement over all stored achieved goals, and,
+    given ``recent`` / ``recent_lengths`` (``[num_envs, L, G]`` / ``[num_envs]``: the episode that has just
+    ended in each env), over the union of the stored goals and that env's recent ones
+    (:func:`sample_with_recent`).
 
     Example:
         >>> import torch
@@ -147,4 +212,8 @@ def sample_candidates(
         >>> sample_candidates(rb, 3, 100).shape
         torch.Size([3, 100, 2])
     """
+    if recent is not None:
+        if recent_lengths is None:
+            raise ValueError("recent goals need recent_lengths")
+        return sample_with_recent(replay, num_candidates, recent, recent_lengths, key, device=device)
     return sample_stored(replay, (num_envs, num_candidates), key, device=device)

@@ -24,6 +24,7 @@ from torchrl_mega.selection.selectors import (
     masked_argmax,
     masked_argmin,
     masked_sample,
+    on_cadence,
 )
 
 __all__ = ["EntropyGainSelector"]
@@ -119,7 +120,7 @@ class EntropyGainSelector(CandidateSelector):
 
     def optimization_step(self, step: int) -> None:
         super().optimization_step(step)
-        if step % self.conditional_fit_every == 0:
+        if on_cadence(step, self.conditional_fit_every):
             self.fit_conditional()
 
     @torch.no_grad()

@@ -19,7 +19,7 @@ from torchrl_mega.selection.candidates import (
     stored,
 )
 from torchrl_mega.selection.cutoff import QCutoff
-from torchrl_mega.selection.selectors import Candidates, MEGASelector, ReplayDensity
+from torchrl_mega.selection.selectors import Candidates, MEGASelector, ReplayDensity, on_cadence
 
 __all__ = ["OMEGASelector", "omega_alpha"]
 
@@ -115,7 +115,7 @@ class OMEGASelector(MEGASelector):
 
     def optimization_step(self, step: int) -> None:
         super().optimization_step(step)  # the achieved-goal model first: p_dg uses its statistics
-        if step % self.kl_every == 0:
+        if on_cadence(step, self.kl_every):  # 1, 1 + kl_every, ...: from the first optimisation step
             self.update_alpha()
 
     @torch.no_grad()

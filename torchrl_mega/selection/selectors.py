@@ -20,7 +20,13 @@ from torchrl.data import ReplayBuffer
 
 from torchrl_mega.density import DensityModel, KDEDensity, OnlineDensityModel
 from torchrl_mega.selection.base import GoalSelector
-from torchrl_mega.selection.candidates import NEXT_ACHIEVED_KEY, num_stored, sample_candidates, sample_stored
+from torchrl_mega.selection.candidates import (
+    NEXT_ACHIEVED_KEY,
+    num_stored,
+    sample_candidates,
+    sample_stored,
+    sample_with_recent,
+)
 from torchrl_mega.selection.cutoff import QCutoff, pick_with_validity
 
 __all__ = [
@@ -34,6 +40,7 @@ __all__ = [
     "masked_argmax",
     "masked_argmin",
     "masked_sample",
+    "on_cadence",
 ]
 
 
@@ -47,15 +54,26 @@ def module_device(module: nn.Module | None, default: torch.device | str = "cpu")
     return torch.device(default)
 
 
+def on_cadence(step: int, every: int) -> bool:
+    """Whether 1-based ``step`` is on a cadence of ``every`` counted from the first: 1, 1 + every, ...
+
+    Example:
+        >>> [s for s in range(1, 12) if on_cadence(s, 5)]
+        [1, 6, 11]
+    """
+    return (int(step) - 1) % int(every) == 0
+
+
 # -- the density model paired with its refit cadence ------------------------------------------------------
 class ReplayDensity(nn.Module):
     """A density model over stored goals together with how it is refitted from the buffer.
 
     The cadence belongs to the pairing of model and data (appendix C, "Density Modeling"): the KDE is refitted
     at every optimisation step on 10,000 stored achieved goals, the flow takes one Adam step on 1,000 samples
-    every 2 optimisation steps, RND one SGD step on 256 samples every step. Every ``entropy_every`` fits, the
-    achieved-goal entropy ``-mean(log p)`` is estimated on ``entropy_samples`` fresh buffer samples (for
-    logging; for RND it is the mean prediction error, not an entropy).
+    every 2 optimisation steps, RND one SGD step on 256 samples every step; cadences count from the first
+    optimisation step. Every ``entropy_every`` fits (from the first), the achieved-goal entropy in goal units
+    is estimated (:meth:`estimate_entropy`, for logging; for RND it is the mean prediction error, not an
+    entropy).
 
     The model (and the fit counter and last entropy) is in the ``state_dict``; the buffer is only referenced.
 
@@ -115,21 +133,54 @@ class ReplayDensity(nn.Module):
         return bool(self.model.fitted)
 
     def maybe_fit(self, step: int) -> bool:
-        """Refits if ``step`` is on the cadence and the buffer holds data; returns whether it did."""
-        if step % self.fit_every or num_stored(self.replay) == 0:
+        """Refits if ``step`` is on the cadence and the buffer holds data; returns whether it did.
+
+        ``step`` counts optimisation steps from 1; the cadence counts from the first one (steps 1,
+        ``1 + fit_every``, ...), as the reference's.
+        """
+        if not on_cadence(step, self.fit_every) or num_stored(self.replay) == 0:
             return False
         self.fit()
         return True
 
-    def fit(self) -> dict[str, float]:
-        """One fit on ``fit_samples`` fresh buffer samples (and the periodic entropy estimate)."""
-        samples = sample_stored(self.replay, self.fit_samples, self.key, device=self.device)
+    def fit(self, extra: torch.Tensor | None = None) -> dict[str, float]:
+        """One fit on ``fit_samples`` fresh buffer samples (and the periodic entropy estimate).
+
+        Args:
+            extra: ``[M, G]`` goals not yet in the buffer that count as stored for this fit (the episodes
+                that have just ended, at the forced fit before the first selection).
+        """
+        if extra is not None and extra.shape[0]:
+            one_row = torch.tensor([extra.shape[0]], device=self.device)
+            samples = sample_with_recent(
+                self.replay, self.fit_samples, extra[None].to(self.device), one_row, self.key, self.device
+            )[0]
+        else:
+            samples = sample_stored(self.replay, self.fit_samples, self.key, device=self.device)
         self.last_fit = self.model.fit(samples)
         self.fits += 1
-        if self.entropy_every > 0 and int(self.fits) % self.entropy_every == 0:
-            fresh = sample_stored(self.replay, self.entropy_samples, self.key, device=self.device)
-            self.entropy.fill_(float(self.model.entropy(fresh)))
+        if self.entropy_every > 0 and on_cadence(int(self.fits), self.entropy_every):
+            self.entropy.fill_(float(self.estimate_entropy(samples)))
         return self.last_fit
+
+    @torch.no_grad()
+    def estimate_entropy(self, samples: torch.Tensor | None = None) -> torch.Tensor:
+        """The achieved-goal entropy in goal units (what the reference logs, appendix Figure 11 middle).
+
+        A KDE draws ``entropy_samples`` points from itself (a fitted point plus kernel noise) and evaluates
+        ``-mean(log p(x)) + sum(log std)``: its log-density lives in the z-scored space, and the log-std term
+        turns it into the entropy of the goals themselves, so that spreading the goals out raises it. Other
+        models use fresh buffer samples (or ``samples``) with the same correction where they z-score; for RND
+        it is the mean prediction error, not an entropy.
+        """
+        model = self.model
+        if isinstance(model, KDEDensity):
+            return model.entropy(num_samples=self.entropy_samples)
+        if num_stored(self.replay):
+            samples = sample_stored(self.replay, self.entropy_samples, self.key, device=self.device)
+        elif samples is None:
+            raise RuntimeError("no stored goals to estimate the entropy on")
+        return model.entropy(samples[: self.entropy_samples])
 
     def log_prob(self, x: torch.Tensor) -> torch.Tensor:
         """The model's log-density of goals ``[..., G]`` (on the model's device)."""
@@ -159,6 +210,14 @@ class ReplayDensity(nn.Module):
 
 
 # -- choosing among valid candidates ----------------------------------------------------------------------
+def _flat_recent(recent: torch.Tensor | None, lengths: torch.Tensor | None) -> torch.Tensor | None:
+    """The valid entries of ``recent`` ``[n, L, G]`` (row ``i``: its first ``lengths[i]``) as ``[M, G]``."""
+    if recent is None or lengths is None:
+        return None
+    keep = torch.arange(recent.shape[1], device=recent.device)[None] < lengths[:, None].to(recent.device)
+    return recent[keep]
+
+
 def masked_argmin(scores: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """Index of the lowest score among the valid entries of each row (``[n, N] -> [n]``)."""
     return scores.masked_fill(~valid, math.inf).argmin(-1)
@@ -210,11 +269,15 @@ class Candidates:
 class CandidateSelector(GoalSelector):
     """Base of the candidate selectors: sampling, the Q cutoff, "all invalid -> highest Q", bookkeeping.
 
-    :meth:`select` draws ``num_candidates`` stored achieved goals per resetting env; if a cutoff is set, it
+    :meth:`select` draws ``num_candidates`` stored achieved goals per resetting env (uniformly over the stored
+    goals and the goals of the episode that has just ended in that env, when the caller passes them, as
+    :class:`~torchrl_mega.selection.GoalSelectionTransform` does); if a cutoff is set, it
     computes ``Q(s0, g, pi(s0, g))`` for all candidates of all envs in one batched call of the agent's critic
     and marks candidates below the cutoff invalid. Subclasses implement :meth:`_choose` (the line (*) of
     Algorithm 2), returning one index per env among the valid candidates; envs with no valid candidate take
-    their highest-Q one. With an empty buffer (the first episodes) the env's own goal is returned.
+    their highest-Q one (``all_invalid_rule = "highest_q"``) or draw one in proportion to ``|Q|``
+    (``"sample_abs_q"``, the sampling baselines). Before any episode has ended (empty pool) the env's own goal
+    is returned. An unfitted density model is fitted once before the first selection.
 
     :meth:`optimization_step` refits the density model on its cadence; :meth:`episode_end` feeds the cutoff.
     The agent and the buffer are referenced, not owned: the selector's ``state_dict`` holds only its own state
@@ -250,6 +313,9 @@ class CandidateSelector(GoalSelector):
 
     uses_q: ClassVar[bool] = False  # needs Q-values even without a cutoff (MinQ)
     needs_density: ClassVar[bool] = False
+    # when every candidate of an env is invalid (cutoff.pick_with_validity): argmin selectors take the
+    # highest Q, sampling selectors (Diverse, Achieved) sample in proportion to |Q|
+    all_invalid_rule: ClassVar[str] = "highest_q"
 
     def __init__(
         self,
@@ -286,28 +352,53 @@ class CandidateSelector(GoalSelector):
 
     @torch.no_grad()
     def select(
-        self, observation: torch.Tensor, desired_goal: torch.Tensor, achieved_goal: torch.Tensor
+        self,
+        observation: torch.Tensor,
+        desired_goal: torch.Tensor,
+        achieved_goal: torch.Tensor,
+        *,
+        recent: torch.Tensor | None = None,
+        recent_lengths: torch.Tensor | None = None,
     ) -> torch.Tensor:
         n = observation.shape[0]
-        if n == 0 or num_stored(self.replay) == 0:
+        has_recent = recent is not None and recent_lengths is not None and recent.shape[1] > 0
+        if has_recent and num_stored(self.replay) == 0 and not bool((recent_lengths > 0).all()):
+            has_recent = False  # some env has no pool at all: the env-goal fallback below, for all
+        if n == 0 or (num_stored(self.replay) == 0 and not has_recent):
             self._sums["env_goal_fallbacks"] += n
             return desired_goal
         device = self.device
         observation = observation.to(device)
         desired_goal = desired_goal.to(device)
-        goals = sample_candidates(self.replay, n, self.num_candidates, self.candidate_key, device=device)
+        if has_recent:
+            recent, recent_lengths = recent.to(device), recent_lengths.to(device)
+        else:
+            recent = recent_lengths = None
+        if self.density is not None and not self.density.fitted:
+            # The reference fits the density model once before the very first selection, so MEGA never
+            # picks uniformly for want of a fit; the goals of the episodes that just ended count as stored.
+            self.density.fit(extra=_flat_recent(recent, recent_lengths))
+        goals = sample_candidates(
+            self.replay,
+            n,
+            self.num_candidates,
+            self.candidate_key,
+            device=device,
+            recent=recent,
+            recent_lengths=recent_lengths,
+        )
         q = extra_q = None
         if self.cutoff is not None or self.uses_q:
             extra = self._extra_goals(desired_goal)
             q, extra_q = self._q_values(observation, goals, extra)
         if self.cutoff is not None:
-            self.cutoff.observe(q)
+            self.cutoff.update(q)  # this round's check, then the episodes that just ended join the window
             valid = self.cutoff.valid(q)
         else:
             valid = torch.ones(goals.shape[:2], dtype=torch.bool, device=device)
         ctx = Candidates(observation, desired_goal, achieved_goal.to(device), goals, q, valid, extra_q)
         choice = self._choose(ctx)
-        index, none_valid = pick_with_validity(choice, valid, q)
+        index, none_valid = pick_with_validity(choice, valid, q, self.all_invalid_rule)
         ctx.index = index
         ctx.chosen = goals[torch.arange(n, device=device), index]
         ctx.chosen = self._finalize(ctx)
@@ -406,8 +497,8 @@ class CandidateSelector(GoalSelector):
 class MEGASelector(CandidateSelector):
     """MEGA (Algorithm 2): the valid candidate of lowest density under the achieved-goal model.
 
-    Before the density model's first fit (no optimisation step yet) the pick is uniform among the valid
-    candidates.
+    The density model is fitted once before the very first selection (as the reference), so the pick is
+    never uniform for want of a fit. If no candidate is valid, the one of highest Q is taken.
 
     Example:
         >>> import torch
@@ -435,7 +526,8 @@ class MEGASelector(CandidateSelector):
 
 class DiverseSelector(CandidateSelector):
     """Diverse baseline: a valid candidate drawn with probability proportional to ``1 / p_ag`` (Skew-Fit with
-    exponent -1, DISCERN's "diverse"). Uniform among valid candidates before the first density fit.
+    exponent -1, DISCERN's "diverse"). If no candidate is valid, one is drawn in proportion to ``|Q|`` (the
+    reference samples in proportion to the absolute score, and scores an invalid candidate ``Q * -1e-8``).
 
     Example:
         >>> import torch
@@ -450,6 +542,7 @@ class DiverseSelector(CandidateSelector):
     """
 
     needs_density = True
+    all_invalid_rule = "sample_abs_q"
 
     def _choose(self, ctx: Candidates) -> torch.Tensor:
         log_density = self._candidate_log_density(ctx)
@@ -459,7 +552,8 @@ class DiverseSelector(CandidateSelector):
 
 
 class AchievedSelector(CandidateSelector):
-    """Achieved baseline: a valid candidate drawn uniformly (RIG, DISCERN's naive strategy).
+    """Achieved baseline: a valid candidate drawn uniformly (RIG, DISCERN's naive strategy). If no candidate
+    is valid, one is drawn in proportion to ``|Q|``, as the reference does.
 
     Example:
         >>> import torch
@@ -471,6 +565,8 @@ class AchievedSelector(CandidateSelector):
         >>> bool((goal == rb[:]["next", "achieved_goal"]).all(-1).any())  # one of the stored goals
         True
     """
+
+    all_invalid_rule = "sample_abs_q"
 
     def _choose(self, ctx: Candidates) -> torch.Tensor:
         return masked_sample(torch.zeros_like(ctx.valid, dtype=torch.float32), ctx.valid)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Callable
 
@@ -29,6 +30,17 @@ class GoalSelectionTransform(Transform):
     - ``count_key``: how many steps of the episode achieved it (what go-explore reads),
     - ``success_key``: whether it was achieved at any step so far (intrinsic success, first-visit basis).
 
+    As in the reference implementation, an achievement on the step that ends the episode (``done``) counts
+    neither for the intrinsic success nor for the count (go-explore): only steps after which the episode goes
+    on do.
+
+    The transform also keeps the achieved goals of every env's running episode. When an env resets, the
+    goals of the episode that has just ended there go to the selector with the new episode's start
+    (``recent`` / ``recent_lengths`` of :meth:`~GoalSelector.select`), so that this episode, MEGA's newest
+    frontier, is a goal candidate: a TorchRL collector resets an env before the training loop can store the
+    episode in the replay buffer, while the reference stores it first. If your loop stores episodes before
+    the env resets, pass ``ended_episode_candidates=False`` (the episode would otherwise count twice).
+
     When an episode ends, the selector's :meth:`~GoalSelector.episode_end` receives its intrinsic success
     (the cutoff mechanism learns from it), its first observation and its behavioural goal (GoalDisc learns
     from those). Only the envs being reset (the ``"_reset"`` mask of a partial reset) get a new goal; the
@@ -46,6 +58,8 @@ class GoalSelectionTransform(Transform):
         reached_key, count_key, success_key: names of the tracking entries.
         done_key: the done entry that ends episodes. Defaults to ``"done"``.
         success_reward: reward of an achieved goal. Defaults to 0.
+        ended_episode_candidates: hand the just-ended episode's achieved goals to the selector at a reset.
+            Defaults to ``True``.
 
     Example:
         >>> import torch
@@ -74,6 +88,7 @@ class GoalSelectionTransform(Transform):
         success_key: NestedKey = "intrinsic_success",
         done_key: NestedKey = "done",
         success_reward: float = 0.0,
+        ended_episode_candidates: bool = True,
     ) -> None:
         super().__init__(
             in_keys=[goal_key, achieved_goal_key, observation_key], out_keys=[goal_key, env_goal_key]
@@ -89,7 +104,18 @@ class GoalSelectionTransform(Transform):
         self.success_key = success_key
         self.done_key = done_key
         self.success_reward = success_reward
+        self.ended_episode_candidates = bool(ended_episode_candidates)
+        # a selector written against the three-argument select() still works: it just gets no recent goals
+        parameters = inspect.signature(selector.select).parameters
+        self._selector_takes_recent = "recent" in parameters or any(
+            p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()
+        )
         self._start_observation: torch.Tensor | None = None
+        # achieved goals of each env's running episode: [envs, capacity, G], lengths [envs], and an upper
+        # bound on the longest (a Python int, so that appending needs no host synchronisation)
+        self._episode_goals: torch.Tensor | None = None
+        self._episode_lengths: torch.Tensor | None = None
+        self._longest_bound = 0
         self.select_seconds = 0.0  # wall time spent in selector.select (train.py's step-time breakdown)
 
     # -- episode boundaries --------------------------------------------------------------------------------
@@ -112,13 +138,19 @@ class GoalSelectionTransform(Transform):
         rows = reset.nonzero(as_tuple=True)
         observation = tensordict_reset.get(self.observation_key)
         if rows[0].numel():
+            recent, recent_lengths = self._ended_episodes(reset)
+            extra = (
+                {"recent": recent, "recent_lengths": recent_lengths} if self._selector_takes_recent else {}
+            )
             start = time.perf_counter()
             chosen = self.selector.select(
-                observation[rows], env_goal[rows], tensordict_reset.get(self.achieved_goal_key)[rows]
+                observation[rows], env_goal[rows], tensordict_reset.get(self.achieved_goal_key)[rows], **extra
             )
             self.select_seconds += time.perf_counter() - start
             goal[rows] = chosen.to(device=goal.device, dtype=goal.dtype)
             self._remember_start(observation, rows, batch)
+            if self._episode_lengths is not None and self._episode_lengths.shape == (reset.numel(),):
+                self._episode_lengths.masked_fill_(reset.reshape(-1).to(self._episode_lengths.device), 0)
         tensordict_reset.set(self.env_goal_key, env_goal)
         tensordict_reset.set(self.goal_key, goal)
         zero_count = torch.zeros(*batch, 1, dtype=torch.long, device=device)
@@ -140,18 +172,50 @@ class GoalSelectionTransform(Transform):
             start = self._start_observation = observation.detach().clone()
         start[rows] = observation[rows].detach()
 
+    def _ended_episodes(self, reset: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """The achieved goals ``[n, L, G]`` and lengths ``[n]`` of the episodes that just ended in the
+        resetting envs (``None`` before any step, or when ``ended_episode_candidates`` is off)."""
+        goals, lengths = self._episode_goals, self._episode_lengths
+        if not self.ended_episode_candidates or goals is None or lengths is None:
+            return None, None
+        flat = reset.reshape(-1).to(goals.device)
+        if flat.shape[0] != goals.shape[0]:
+            return None, None
+        return goals[flat, : max(self._longest_bound, 1)], lengths[flat]
+
+    def _append_goals(self, achieved: torch.Tensor) -> None:
+        """Adds this step's achieved goals ``[*batch, G]`` to every env's running episode."""
+        flat = achieved.detach().reshape(-1, achieved.shape[-1])
+        goals, lengths = self._episode_goals, self._episode_lengths
+        if goals is None or lengths is None or goals.shape[0] != flat.shape[0] or goals.device != flat.device:
+            goals = self._episode_goals = flat.new_zeros(flat.shape[0], 64, flat.shape[1])
+            lengths = self._episode_lengths = torch.zeros(flat.shape[0], dtype=torch.long, device=flat.device)
+            self._longest_bound = 0
+        if self._longest_bound >= goals.shape[1]:
+            self._longest_bound = int(lengths.max())  # the bound may be loose (partial resets): tighten it
+            if self._longest_bound >= goals.shape[1]:
+                goals = self._episode_goals = torch.cat([goals, torch.zeros_like(goals)], 1)
+        goals[torch.arange(flat.shape[0], device=flat.device), lengths] = flat.to(goals.dtype)
+        lengths += 1
+        self._longest_bound += 1
+
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         goal = tensordict.get(self.goal_key)
         next_tensordict.set(self.env_goal_key, next_tensordict.get(self.goal_key))
         next_tensordict.set(self.goal_key, goal)
-        reward = self.reward_fn(next_tensordict.get(self.achieved_goal_key), goal)
+        achieved = next_tensordict.get(self.achieved_goal_key)
+        reward = self.reward_fn(achieved, goal)
         reached = (reward.to(goal.device) >= self.success_reward).reshape(*goal.shape[:-1], 1)
-        count = tensordict.get(self.count_key) + reached.long()
-        success = tensordict.get(self.success_key) | reached
+        done = next_tensordict.get(self.done_key, None)
+        # the reference counts an achievement (and grows go-explore) only on steps the episode goes on after
+        counted = reached if done is None else reached & ~done.reshape(reached.shape).to(reached.device)
+        count = tensordict.get(self.count_key) + counted.long()
+        success = tensordict.get(self.success_key) | counted
         next_tensordict.set(self.reached_key, reached)
         next_tensordict.set(self.count_key, count)
         next_tensordict.set(self.success_key, success)
-        done = next_tensordict.get(self.done_key, None)
+        if self.ended_episode_candidates:
+            self._append_goals(achieved)
         if done is not None and bool(done.any()):
             ended = done.reshape(success.shape[:-1])
             start = self._start_observation
