@@ -101,32 +101,68 @@ def test_height_env_keeps_original_reward_and_kwargs() -> None:
     np.testing.assert_array_equal(sparse.compute_reward(ag, dg, {}), [0, -1, 0, -1, -1])
 
 
+def _stack2_resets(env: gym.Env, seeds: range) -> tuple[np.ndarray, np.ndarray]:
+    """Achieved goals (block starts, [n, 2, 3]) and desired goals ([n, 6]) right after reset."""
+    obs = [env.reset(seed=seed)[0] for seed in seeds]
+    return np.array([o["achieved_goal"].reshape(2, 3) for o in obs]), np.array(
+        [o["desired_goal"] for o in obs]
+    )
+
+
 def test_stack2_start_and_goal_distribution(stack2: gym.Env) -> None:
     base = stack2.unwrapped
     np.testing.assert_allclose(base.table_centre, [1.3, 0.75])
-    starts, bottoms = [], []
-    for seed in range(300):
-        obs, _ = stack2.reset(seed=seed)
-        ag, dg = obs["achieved_goal"], obs["desired_goal"]
-        starts.append(ag.reshape(2, 3))
-        bottoms.append(dg[:3])
-        # Top target exactly one block (5 cm) above the bottom one.
-        np.testing.assert_array_equal(dg[3:5], dg[0:2])
-        assert dg[5] - dg[2] == pytest.approx(0.05, abs=1e-12)
-        # Bottom target on the table: at the blocks' resting height.
-        assert dg[2] == pytest.approx(base.height_offset, abs=1e-12)
-        # No degenerate goals: both blocks must move, neither starts under the stack.
-        for block in ag.reshape(2, 3):
-            assert np.linalg.norm(block[:2] - dg[:2]) >= base.min_goal_clearance
-        assert not base._is_success(ag, dg)
-    starts, bottoms = np.array(starts), np.array(bottoms)
-    centres = np.array(FetchStack2Env.BLOCK_CENTRES)
-    offsets = starts[:, :, :2] - centres
+    starts, goals = _stack2_resets(stack2, range(300))
+    # Top target exactly one block (5 cm) above the bottom one; bottom target on the table, at the
+    # blocks' resting height.
+    np.testing.assert_array_equal(goals[:, 3:5], goals[:, 0:2])
+    np.testing.assert_allclose(goals[:, 5] - goals[:, 2], 0.05, atol=1e-12)
+    np.testing.assert_allclose(goals[:, 2], base.height_offset, atol=1e-12)
+    # Both blocks have to move: no reset is already a success.
+    assert not base._is_success(starts.reshape(-1, 6), goals).any()
+    offsets = starts[:, :, :2] - np.array(FetchStack2Env.BLOCK_CENTRES)
     assert np.abs(offsets).max() <= 0.03 + 1e-9 and np.abs(offsets).max() > 0.028
     np.testing.assert_allclose(starts[:, :, 2], base.height_offset, atol=1e-6)  # resting on the table
-    rel = bottoms[:, :2] - base.table_centre
-    assert np.abs(rel).max() <= 0.15 and np.abs(rel).max() > 0.14
     assert base.height_offset == pytest.approx(0.425, abs=0.002)
+
+
+def test_stack2_goals_in_reference_square_around_gripper_start(stack2: gym.Env) -> None:
+    # Reference code: a 20 cm square centred on the gripper's start, (1.342, 0.749), not the table centre.
+    base = stack2.unwrapped
+    _, goals = _stack2_resets(stack2, range(400))
+    rel = goals[:, :2] - base.initial_gripper_xpos[:2]
+    assert np.abs(rel).max() <= 0.10
+    for axis in range(2):  # reaches both edges of the square in x and y
+        assert rel[:, axis].min() < -0.095 and rel[:, axis].max() > 0.095
+    assert (base.goal_region, base.target_range) == ("reference", 0.10)
+
+
+def test_stack2_appendix_goal_region_option() -> None:
+    env = gym.make(STACK2, goal_region="appendix")
+    base = env.unwrapped
+    assert base.target_range == 0.15
+    _, goals = _stack2_resets(env, range(300))
+    rel = goals[:, :2] - base.table_centre
+    assert np.abs(rel).max() <= 0.15 and np.abs(rel).max() > 0.14
+    assert goals[:, 0].min() < base.initial_gripper_xpos[0] - 0.15  # outside the reference square
+    narrow = gym.make(STACK2, goal_region="appendix", target_range=0.05)
+    _, goals = _stack2_resets(narrow, range(50))
+    assert np.abs(goals[:, :2] - base.table_centre).max() <= 0.05
+    with pytest.raises(ValueError):
+        FetchStack2Env(goal_region="table")
+    with pytest.raises(ValueError):
+        FetchStack2Env(min_goal_block_distance=-0.1)
+
+
+def test_stack2_goals_near_block_starts_allowed_by_default(stack2: gym.Env) -> None:
+    starts, goals = _stack2_resets(stack2, range(400))
+    dist = np.linalg.norm(starts[:, :, :2] - goals[:, None, :2], axis=-1)  # [seed, block]
+    assert (dist < 0.075).any(axis=0).all()  # near each of the two blocks on some seeds
+    assert stack2.unwrapped.min_goal_block_distance == 0.0
+    # The earlier rule, now an option: bottom targets at least 7.5 cm (x-y) from both block starts.
+    env = gym.make(STACK2, min_goal_block_distance=0.075)
+    starts, goals = _stack2_resets(env, range(400))
+    assert np.linalg.norm(starts[:, :, :2] - goals[:, None, :2], axis=-1).min() >= 0.075
 
 
 def test_stack2_observation_layout(stack2: gym.Env) -> None:
@@ -148,6 +184,68 @@ def _teleport(env: gym.Env, positions: dict[int, np.ndarray]) -> None:
         qpos[:3] = pos
         base._utils.set_joint_qpos(base.model, base.data, f"object{i}:joint", qpos)
     mujoco.mj_forward(base.model, base.data)
+
+
+def test_stack2_block_height_clamped_at_table(stack2: gym.Env) -> None:
+    obs, _ = stack2.reset(seed=6)
+    base = stack2.unwrapped
+    # Knock object1 off the table: it lies on the floor beside it (the table spans y 0.4 to 1.1).
+    floor = np.array([1.3, 1.25, 0.025])
+    _teleport(stack2, {1: floor})
+    for _ in range(3):
+        obs, *_ = stack2.step(np.zeros(4, dtype=np.float32))
+    site = base._block_site_ids[1]
+    assert base.data.site_xpos[site][2] < 0.05  # really on the floor
+    o, ag = obs["observation"], obs["achieved_goal"]
+    np.testing.assert_allclose(ag[3:5], base.data.site_xpos[site][:2])  # true x, y
+    assert ag[5] == base.height_offset  # ... but at table height
+    np.testing.assert_array_equal(o[25:28], ag[3:6])
+    np.testing.assert_allclose(o[28:31], ag[3:6] - o[0:3])  # relative position uses the clamped z
+    # A block above the table is not touched, and the clamp is an option.
+    _teleport(stack2, {0: np.array([1.3, 0.75, 0.6])})
+    obs = base._get_obs()
+    assert obs["achieved_goal"][2] == pytest.approx(0.6, abs=1e-9)
+    raw = gym.make(STACK2, clamp_block_height=False)
+    raw.reset(seed=6)
+    _teleport(raw, {1: floor})
+    obs = raw.unwrapped._get_obs()
+    assert obs["achieved_goal"][5] == pytest.approx(0.025, abs=1e-9)
+    assert obs["observation"][27] == pytest.approx(0.025, abs=1e-9)
+
+
+def _block_velocities(env: gym.Env) -> tuple[np.ndarray, np.ndarray, float]:
+    """Reset, drive the gripper, give object0 a known velocity: (gripper velp, block velps, dt)."""
+    env.reset(seed=2)
+    base = env.unwrapped
+    for _ in range(2):
+        env.step(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32))
+    dof = base.model.jnt_dofadr[mujoco.mj_name2id(base.model, mujoco.mjtObj.mjOBJ_JOINT, "object0:joint")]
+    base.data.qvel[dof : dof + 6] = [0.0, 0.5, 0.0, 0.0, 0.0, 0.0]
+    mujoco.mj_forward(base.model, base.data)
+    o = base._get_obs()["observation"]
+    return o[5:8], np.stack([o[19:22], o[34:37]]), base.n_substeps * base.model.opt.timestep
+
+
+def test_stack2_block_velocities_are_absolute(stack2: gym.Env) -> None:
+    grip_velp, velp, dt = _block_velocities(stack2)
+    assert np.linalg.norm(grip_velp) > 0.005  # the gripper is moving
+    np.testing.assert_allclose(velp[0], [0.0, 0.5 * dt, 0.0], atol=1e-9)
+    np.testing.assert_allclose(velp[1], 0.0, atol=1e-6)  # object1 rests: no gripper motion mixed in
+    # The option: relative to the gripper, as gymnasium's Fetch envs.
+    grip_velp, velp, dt = _block_velocities(gym.make(STACK2, relative_block_velocity=True))
+    np.testing.assert_allclose(velp[0], np.array([0.0, 0.5 * dt, 0.0]) - grip_velp, atol=1e-9)
+    np.testing.assert_allclose(velp[1], -grip_velp, atol=1e-6)
+
+
+@pytest.mark.filterwarnings("ignore:.*Box observation space (minimum|maximum) value is -?infinity")
+def test_stack2_check_env_with_the_options() -> None:
+    env = FetchStack2Env(
+        goal_region="appendix",
+        clamp_block_height=False,
+        relative_block_velocity=True,
+        min_goal_block_distance=0.075,
+    )
+    check_env(env, skip_render_check=True)
 
 
 def test_stack2_success_needs_both_blocks(stack2: gym.Env) -> None:
@@ -176,14 +274,31 @@ def test_stack2_success_needs_both_blocks(stack2: gym.Env) -> None:
 
 
 def test_stack2_dense_reward_and_pickle() -> None:
-    env = FetchStack2Env(reward_type="dense", min_goal_clearance=0.1)
+    env = FetchStack2Env(
+        reward_type="dense",
+        goal_region="appendix",
+        clamp_block_height=False,
+        relative_block_velocity=True,
+        min_goal_block_distance=0.1,
+    )
     dg = np.array([1.3, 0.75, 0.425, 1.3, 0.75, 0.475])
     ag = dg + np.array([0.03, 0.0, 0.0, 0.0, 0.04, 0.0])
     assert env.compute_reward(ag, dg, {}) == pytest.approx(-0.07)
     with pytest.raises(ValueError):
         FetchStack2Env(reward_type="shaped")
     clone = pickle.loads(pickle.dumps(env))
-    assert clone.reward_type == "dense" and clone.min_goal_clearance == 0.1
+    assert clone.reward_type == "dense" and clone.min_goal_block_distance == 0.1
+    assert (
+        clone.goal_region,
+        clone.target_range,
+        clone.clamp_block_height,
+        clone.relative_block_velocity,
+    ) == (
+        "appendix",
+        0.15,
+        False,
+        True,
+    )
 
 
 @pytest.mark.parametrize("env_id,policy", [(HARD, pick_and_place_policy), (STACK2, stack2_policy)])

@@ -136,22 +136,37 @@ class FetchPickAndPlaceHeightEnv(MujocoFetchPickAndPlaceEnv):
 
 
 class FetchStack2Env(MujocoFetchEnv, EzPickle):
-    """Fetch arm and two 5 cm blocks that must be stacked at a goal in the middle of the table.
+    """Fetch arm and two 5 cm blocks that must be moved into a two-block stack at a goal on the table.
+
+    The defaults follow the authors' reference code, which produced the paper's figures; where it
+    differs from appendix C.1 the appendix's version is an option:
+
+    * Goal region. The goal puts ``object0`` (bottom) at a point on the table and ``object1`` (top)
+      exactly 5 cm above it, so both blocks have to move. ``goal_region="reference"`` (default) draws
+      the bottom target's x, y uniformly in a 20 cm square (half-width ``target_range`` = 0.10)
+      centred on the gripper's start position, (1.342, 0.749); ``"appendix"`` uses the appendix's
+      30 cm square (half-width 0.15) at the table's centre, (1.3, 0.75).
+    * Block heights. With ``clamp_block_height=True`` (reference, default) each block's z is read as at
+      least its resting height on the table, in the observation (its position and its position
+      relative to the gripper) and in the achieved goal: a block knocked to the floor reads as lying on
+      the table at its x, y. ``False`` reports the true height (the appendix does not say).
+    * Block velocities. ``relative_block_velocity=False`` (reference, default) reports each block's
+      absolute linear velocity; ``True`` subtracts the gripper's, as gymnasium's single-block Fetch
+      envs do.
+    * Goals near the blocks. Neither the reference nor the appendix keeps targets away from the blocks'
+      starts, so ``min_goal_block_distance=0.0`` (default) allows them anywhere in the region. A
+      positive value (this package's earlier rule used 0.075) redraws goals whose bottom target lies
+      closer than that, in x-y, to either block's start.
 
     Blocks start uniformly in 6 cm squares (``U(-0.03, 0.03)`` in x and y) around (1.3, 0.6) for
-    ``object0`` and (1.3, 0.9) for ``object1``, resting on the table. The goal puts ``object0`` (bottom)
-    at a point uniform in a 30 cm square at the table's centre, on the table, and ``object1`` (top)
-    exactly 5 cm above it, so both blocks have to move. Goals whose bottom target lies within
-    ``min_goal_clearance`` (in x-y) of either block's start are redrawn: no block starts on or inside
-    its own target's success ball, and the stack is never placed on top of a block that still has to
-    be picked up.
+    ``object0`` and (1.3, 0.9) for ``object1``, resting on the table.
 
     Goal layout (``desired_goal`` and ``achieved_goal``, 6 values): ``[object0 xyz, object1 xyz]``.
 
     Observation (40 values): gripper position (3), finger joints (2), gripper linear velocity (3),
     finger velocities (2), then for each block its position (3), position relative to the gripper
-    (3), rotation as XYZ Euler angles (3), linear velocity relative to the gripper (3) and angular
-    velocity (3). Velocities are per env step (multiplied by ``dt``), as in the Fetch base env.
+    (3), rotation as XYZ Euler angles (3), linear velocity (3) and angular velocity (3). Velocities are
+    per env step (multiplied by ``dt``), as in the Fetch base env.
 
     Success and reward: a step is successful only when *each* block is within ``distance_threshold``
     (5 cm) of its own target; the sparse reward is 0 then and -1 otherwise. Training episodes do not
@@ -161,9 +176,14 @@ class FetchStack2Env(MujocoFetchEnv, EzPickle):
     Args:
         reward_type: ``"sparse"`` (-1 / 0, the paper's) or ``"dense"`` (minus the sum of the two
             block-to-target distances).
+        goal_region: ``"reference"`` (square around the gripper's start) or ``"appendix"`` (square
+            at the table's centre).
+        target_range: half-width of the square of bottom-block targets; ``None`` takes the region's
+            (0.10 for ``"reference"``, 0.15 for ``"appendix"``).
         block_range: half-width of the square each block starts in.
-        target_range: half-width of the square of bottom-block targets around the table centre.
-        min_goal_clearance: least x-y distance between the bottom target and each block's start.
+        clamp_block_height: read block heights as at least the table-resting height.
+        relative_block_velocity: report block linear velocities relative to the gripper.
+        min_goal_block_distance: least x-y distance between the bottom target and each block's start.
         **kwargs: passed to ``MujocoFetchEnv`` (``render_mode``, ``width``, ``height``, ...).
 
     Example:
@@ -175,6 +195,9 @@ class FetchStack2Env(MujocoFetchEnv, EzPickle):
         ((40,), (6,))
         >>> float(env.unwrapped.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}))
         -1.0
+        >>> appendix = gym.make("torchrl_mega/FetchStack2-v0", goal_region="appendix")
+        >>> appendix.unwrapped.target_range
+        0.15
     """
 
     #: Start centres (x, y) of object0 and object1.
@@ -182,18 +205,35 @@ class FetchStack2Env(MujocoFetchEnv, EzPickle):
     #: Edge length of the cubes; the top target sits this far above the bottom one.
     BLOCK_SIZE = 0.05
     N_BLOCKS = 2
+    #: Default half-width of the goal square for each ``goal_region``.
+    GOAL_REGIONS = {"reference": 0.10, "appendix": 0.15}
 
     def __init__(
         self,
         reward_type: str = "sparse",
+        goal_region: str = "reference",
+        target_range: float | None = None,
         block_range: float = 0.03,
-        target_range: float = 0.15,
-        min_goal_clearance: float = 0.075,
+        clamp_block_height: bool = True,
+        relative_block_velocity: bool = False,
+        min_goal_block_distance: float = 0.0,
         **kwargs: Any,
     ) -> None:
         if reward_type not in ("sparse", "dense"):
             raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
-        self.min_goal_clearance = float(min_goal_clearance)
+        if goal_region not in self.GOAL_REGIONS:
+            raise ValueError(f"goal_region must be one of {sorted(self.GOAL_REGIONS)}, got {goal_region!r}")
+        if target_range is None:
+            target_range = self.GOAL_REGIONS[goal_region]
+        if not float(target_range) >= 0.0 or not float(min_goal_block_distance) >= 0.0:
+            raise ValueError(
+                f"target_range and min_goal_block_distance must be >= 0, got {target_range}, "
+                f"{min_goal_block_distance}"
+            )
+        self.goal_region = goal_region
+        self.clamp_block_height = bool(clamp_block_height)
+        self.relative_block_velocity = bool(relative_block_velocity)
+        self.min_goal_block_distance = float(min_goal_block_distance)
         self._block_names = tuple(f"object{i}" for i in range(self.N_BLOCKS))
         initial_qpos = {
             "robot0:slide0": 0.405,
@@ -221,9 +261,12 @@ class FetchStack2Env(MujocoFetchEnv, EzPickle):
         EzPickle.__init__(
             self,
             reward_type=reward_type,
-            block_range=block_range,
+            goal_region=goal_region,
             target_range=target_range,
-            min_goal_clearance=min_goal_clearance,
+            block_range=block_range,
+            clamp_block_height=clamp_block_height,
+            relative_block_velocity=relative_block_velocity,
+            min_goal_block_distance=min_goal_block_distance,
             **kwargs,
         )
 
@@ -283,13 +326,17 @@ class FetchStack2Env(MujocoFetchEnv, EzPickle):
         return True
 
     def _sample_goal(self) -> np.ndarray:
+        # initial_gripper_xpos is the gripper's position after the setup steps, before any episode.
+        centre = self.initial_gripper_xpos[:2] if self.goal_region == "reference" else self.table_centre
         starts = np.stack([self.data.site_xpos[i][:2] for i in self._block_site_ids])
         for _ in range(1000):
-            xy = self.table_centre + self.np_random.uniform(-self.target_range, self.target_range, size=2)
-            if np.all(np.linalg.norm(starts - xy, axis=-1) >= self.min_goal_clearance):
+            xy = centre + self.np_random.uniform(-self.target_range, self.target_range, size=2)
+            if np.all(np.linalg.norm(starts - xy, axis=-1) >= self.min_goal_block_distance):
                 break
         else:
-            raise RuntimeError("no Stack2 goal clear of the blocks found; is min_goal_clearance too large?")
+            raise RuntimeError(
+                "no Stack2 goal clear of the blocks found; is min_goal_block_distance too large?"
+            )
         bottom = np.array([xy[0], xy[1], self.height_offset])
         top = bottom + np.array([0.0, 0.0, self.BLOCK_SIZE])
         return np.concatenate([bottom, top])
@@ -303,9 +350,15 @@ class FetchStack2Env(MujocoFetchEnv, EzPickle):
         positions = []
         for site in self._block_site_ids:
             pos = d.site_xpos[site].copy()
+            if self.clamp_block_height:
+                # The reference code (behind the paper's figures) does this: a block on the floor
+                # reads as on the table at its x, y, so achieved goals stay at goal heights.
+                pos[2] = max(pos[2], self.height_offset)
             positions.append(pos)
             rot = rotations.mat2euler(d.site_xmat[site].reshape(3, 3))
-            velp = self._utils.get_site_jacp(m, d, site) @ d.qvel * dt - grip_velp
+            velp = self._utils.get_site_jacp(m, d, site) @ d.qvel * dt
+            if self.relative_block_velocity:
+                velp = velp - grip_velp
             velr = self._utils.get_site_jacr(m, d, site) @ d.qvel * dt
             parts += [pos, pos - grip_pos, rot, velp, velr]
         return {
