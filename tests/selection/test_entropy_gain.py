@@ -58,7 +58,7 @@ def starts(replay, n):
 def test_scores_match_an_independent_computation(hindsight_replay, agent):
     replay = hindsight_replay
     selector = make(replay, agent, cutoff=True)
-    selector.optimization_step(50)  # achieved-goal KDE and the two conditional KDEs
+    selector.optimization_step(1)  # achieved-goal KDE and the two conditional KDEs (the first step fits all)
     assert selector.conditional_fitted
     obs, env_goal, ag = starts(replay, 2)
     goals = selector.select(obs, env_goal, ag)
@@ -91,7 +91,7 @@ def test_scores_match_an_independent_computation(hindsight_replay, agent):
 
 def test_before_the_conditional_fit_it_is_mega(pointmaze_replay):
     selector = make(pointmaze_replay, every=50)
-    selector.optimization_step(1)  # only the achieved-goal KDE
+    selector.density.fit()  # only the achieved-goal KDE
     assert selector.density.fitted and not selector.conditional_fitted
     obs, env_goal, ag = starts(pointmaze_replay, 3)
     goals = selector.select(obs, env_goal, ag)
@@ -107,7 +107,7 @@ def test_conditional_cadence_and_state(pointmaze_replay):
         selector.optimization_step(step)
         if not torch.equal(before, selector.joint_density.samples):
             refits.append(step)
-    assert refits == [3, 6]
+    assert refits == [1, 4, 7]  # counted from the first optimisation step
     assert selector.joint_density.samples.shape == (2000, 4)  # (behavioural, achieved) pairs
     fresh = make(pointmaze_replay, every=3)
     fresh.load_state_dict(selector.state_dict())

@@ -109,7 +109,9 @@ def test_cutoff_parameters_and_gamma_come_from_the_config(pointmaze_replay, agen
 
 
 def test_goaldisc_uses_the_critics_architecture(pointmaze_replay, agent):
-    selector = build(pointmaze_replay, agent, load("selector", "goaldisc"), None)
+    cfg = load("selector", "goaldisc")
+    cfg["hidden"] = [32, 32]  # what ${agent.hidden} resolves to in a composed config with this agent
+    selector = build(pointmaze_replay, agent, cfg, None)
     assert isinstance(selector, GoalDiscSelector) and selector.cutoff is None
     assert [m.out_features for m in selector.discriminator if isinstance(m, torch.nn.Linear)] == [32, 32, 1]
 

@@ -189,10 +189,20 @@ def test_achievement_on_the_last_step_does_not_count(reward_fn):
     # goal = the start shifted by (0.5, 0): standing still never reaches it; one step of +0.5 on the last
     # step reaches it just as the episode ends -> no intrinsic success, no go-explore count
     class Shifted(GoalSelector):
+        def __init__(self):
+            super().__init__()
+            self.ends = []
+
         def select(self, observation, desired_goal, achieved_goal, **_):
             return achieved_goal + torch.tensor([0.5, 0.0])
 
-    env = make_train_env(Shifted(), reward_fn, (3, 3))
+        def episode_end(
+            self, intrinsic_success, start_observation=None, behavioural_goal=None, achieved=None
+        ):
+            self.ends.append((intrinsic_success.tolist(), achieved.tolist()))
+
+    selector = Shifted()
+    env = make_train_env(selector, reward_fn, (3, 3))
     env.set_seed(0)
     td = env.reset()
     actions = [torch.zeros(2, 2), torch.zeros(2, 2), torch.tensor([[0.5, 0.0], [0.0, 0.0]])]
@@ -204,3 +214,5 @@ def test_achievement_on_the_last_step_does_not_count(reward_fn):
     last = out[-1]
     assert bool(last["goal_reached"][0]) and bool(last["done"][0])  # reached, on the episode's last step
     assert not bool(last["intrinsic_success"][0]) and int(last["goal_reached_count"][0]) == 0
+    # a selector that asks for it (GoalDisc's target) still learns that the goal was reached at some step
+    assert selector.ends == [([False, False], [True, False])]

@@ -7,19 +7,16 @@ All share :class:`DensityModel`'s interface: ``fit(samples)`` (a refit, or one o
 - :class:`KDEDensity`: kernel density estimate, equal to scikit-learn's ``KernelDensity`` (the paper's model).
 - :class:`FlowDensity`: RealNVP flow (zuko) trained online with Adam.
 - :class:`RNDDensity`: random network distillation, a pseudo log-density (negative prediction error).
-- :class:`GaussianMixtureDensity`: Gaussian mixture fitted by EM (the MEP baseline's trajectory model).
 """
 
 from torchrl_mega.density.base import DensityModel, OnlineDensityModel, RunningMeanStd
 from torchrl_mega.density.flow import FlowDensity
-from torchrl_mega.density.gmm import GaussianMixtureDensity
 from torchrl_mega.density.kde import KDEDensity, kde_log_normalizer
 from torchrl_mega.density.rnd import RNDDensity
 
 __all__ = [
     "DensityModel",
     "FlowDensity",
-    "GaussianMixtureDensity",
     "KDEDensity",
     "OnlineDensityModel",
     "RNDDensity",

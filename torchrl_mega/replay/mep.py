@@ -1,28 +1,37 @@
-"""The MEP baseline's trajectory-prioritised replay Sampler (appendix C, "MEP", Eqs. 30-32).
+"""The MEP baseline's trajectory-prioritised replay Sampler, as the authors' reference implementation.
 
-MEP (Zhao et al., 2019) fits a Gaussian mixture (3 components) to trajectories of achieved goals
-``tau = [g'_0; ...; g'_T]`` and replays trajectories of low likelihood more often: with
-``c = min_j -log p(tau_j)``,
+MEP (Zhao et al., 2019; appendix C, "MEP", Eqs. 30-32) fits a Gaussian mixture to trajectories of achieved
+goals and replays the less likely trajectories more often. The reference, which this module follows:
 
-    ``q(tau_i) = (-log p(tau_i) - c) / sum_n (-log p(tau_n) - c)``                       (Eq. 31)
-    ``qbar(tau_i) = rank(q(tau_i)) / sum_n rank(q(tau_n))``                              (Eq. 32)
-
-A transition is sampled by drawing a trajectory with probability ``qbar`` and then one of its steps uniformly.
+- each trajectory is the concatenation of the achieved goals of its ``T`` next states, ``T x G`` features
+  (the start state's achieved goal is not part of it);
+- the mixture is scikit-learn's ``BayesianGaussianMixture`` with 3 components and a Dirichlet-process
+  weight prior, refitted on the stored trajectories once per 5,000 environment steps;
+- with ``nll`` the mixture's negative log-likelihood and ``c = min nll`` at the last fit, a trajectory's
+  surprise is ``q = max(nll - c, 0) / sum(nll - c)`` (Eq. 31; trajectories stored after the fit are scored
+  with that fit's ``c`` and sum);
+- trajectory ``i`` is replayed with probability proportional to ``(rank(q_i) - 1) ** (1 / 1.01)`` (dense
+  ranks among the stored trajectories), then one of its steps uniformly. Eq. 32 of the appendix,
+  ``rank / sum(rank)``, is not what the reference computes: there the least surprising trajectory is never
+  replayed and the ranks are sharpened by the exponent.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import BayesianGaussianMixture
 from tensordict import NestedKey
 from tensordict.utils import unravel_key
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage, TensorStorage
 
-from torchrl_mega.density import GaussianMixtureDensity
 from torchrl_mega.replay.writer import EPISODE_KEY, STEP_KEY, STEPS_LEFT_KEY
 
 __all__ = ["MEPSampler", "mep_priorities", "rank"]
@@ -33,6 +42,10 @@ Relabel = Callable[[Storage, torch.Tensor], dict[str, Any]]
 
 def rank(x: torch.Tensor, method: str = "dense") -> torch.Tensor:
     """1-based ranks of a 1-D tensor, ties handled like ``scipy.stats.rankdata(x, method)``.
+
+    Args:
+        x: the values ``[M]``.
+        method: ``"dense"``, ``"average"``, ``"ordinal"`` or ``"min"``.
 
     Example:
         >>> import torch
@@ -57,23 +70,26 @@ def rank(x: torch.Tensor, method: str = "dense") -> torch.Tensor:
     return (first + (counts - 1).to(torch.float64) / 2)[inverse]
 
 
-def mep_priorities(nll: torch.Tensor, method: str = "dense") -> tuple[torch.Tensor, torch.Tensor]:
-    """``(q, qbar)`` of Eqs. 31-32 from trajectories' negative log-likelihoods ``[M]``.
+def mep_priorities(q: torch.Tensor, method: str = "dense", temperature: float = 1.0) -> torch.Tensor | None:
+    """The reference's trajectory probabilities ``(rank(q) - 1) ** (1 / (temperature + 0.01))``, normalised.
 
-    If all likelihoods are equal, ``q`` is uniform (Eq. 31 is 0 / 0 there).
+    Args:
+        q: the trajectories' surprises ``[M]`` (any increasing function of their negative log-likelihood).
+        method: how ties are ranked (see :func:`rank`); the reference: ``"dense"``.
+        temperature: the reference's 1.0 gives the exponent ``1 / 1.01``.
+
+    Returns:
+        ``[M]`` probabilities, or ``None`` when every weight is 0 (all surprises equal).
 
     Example:
         >>> import torch
-        >>> q, qbar = mep_priorities(torch.tensor([5.0, 2.0, 9.0, 3.0]))
-        >>> [round(v, 4) for v in q.tolist()], qbar.tolist()
-        ([0.2727, 0.0, 0.6364, 0.0909], [0.3, 0.1, 0.4, 0.2])
+        >>> p = mep_priorities(torch.tensor([0.3, 0.0, 0.6, 0.1]))
+        >>> [round(v, 4) for v in p.tolist()]
+        [0.3336, 0.0, 0.4984, 0.168]
     """
-    nll = nll.to(torch.float64)
-    shifted = nll - nll.min()
-    total = shifted.sum()
-    q = shifted / total if bool(total > 0) else torch.full_like(nll, 1.0 / nll.shape[0])
-    ranks = rank(q, method)
-    return q, ranks / ranks.sum()
+    weights = (rank(q, method) - 1).pow(1.0 / (temperature + 0.01))
+    total = weights.sum()
+    return weights / total if bool(total > 0) else None
 
 
 class MEPSampler(Sampler):
@@ -82,38 +98,39 @@ class MEPSampler(Sampler):
     Needs the episode bookkeeping of :class:`~torchrl_mega.replay.RFAABWriter` (``"episode"``,
     ``"episode_step"``, ``"episode_steps_left"``): a stored trajectory is a run of slots from a step-0 slot to
     its last step, all of one episode (the surviving tail of an episode partly overwritten by a wrapped writer
-    has no step-0 slot and is not replayed). Its feature vector is the concatenation of its achieved goals
-    ``g'_0 .. g'_T`` (``achieved_goal`` at every step and ``("next", achieved_goal)`` of the last), padded to
-    ``episode_length + 1`` goals by repeating the final one for shorter (terminated) episodes.
+    has no step-0 slot and is not replayed). Its features are the achieved goals of its next states,
+    ``("next", achieved_goal)`` at steps ``0 .. T - 1``, concatenated; a shorter (terminated) episode is
+    padded by repeating its final one.
 
-    Every ``fit_every`` calls of :meth:`sample` (one per optimisation step) a
-    :class:`~torchrl_mega.density.GaussianMixtureDensity` with ``n_components`` (3) full-covariance
-    components is refitted by EM on up to ``fit_trajectories`` stored trajectories (drawn without
-    replacement; all if ``None``) and every stored trajectory is rescored; trajectories stored between fits
-    are scored with the current mixture when first seen. Priorities follow Eqs. 31-32 over all currently
-    stored trajectories. Until ``min_trajectories`` are stored, or while no fit succeeded, transitions are
-    drawn uniformly. A failed fit (an ill-conditioned covariance) keeps the previous mixture.
+    Environment steps are counted from the transitions the buffer hands to :meth:`extend` (each collector
+    batch, finished episodes or not). At the first :meth:`sample` after every ``fit_every`` (5,000) of them,
+    a ``BayesianGaussianMixture`` is refitted on the stored trajectories (all of them, as the reference, or
+    ``fit_trajectories`` drawn at random) and every stored trajectory is rescored; trajectories stored between
+    fits are scored with the current mixture when first seen. Until the first fit (or when every trajectory is
+    equally surprising) transitions are drawn uniformly. A fit that raises keeps the previous mixture. The
+    mixture's random state is drawn from torch's generator, so ``torch.manual_seed`` makes fits repeatable.
 
     Relabeling is not this class's business: pass ``relabel(storage, index) -> info`` (e.g. a relabeling
     sampler's method that relabels given indices) to return relabeled goals and rewards in the info dict,
     which :class:`~torchrl.data.TensorDictReplayBuffer` writes into the batch.
 
     Args:
-        episode_length: ``T``, the length of full episodes (feature size ``(T + 1) * G``). ``None``: the
-            longest stored episode at the first fit.
+        episode_length: ``T``, the length of full episodes (``T x G`` features). ``None``: the longest stored
+            episode at the first fit.
 
     Keyword Args:
-        achieved_goal_key: Defaults to ``"achieved_goal"``.
-        n_components: mixture components (MEP: 3).
-        fit_every: :meth:`sample` calls between refits. Defaults to 100.
-        fit_trajectories: trajectories per fit (``None``: all). Defaults to 10,000.
-        min_trajectories: stored trajectories needed before prioritising. Defaults to 10.
-        rank_method: ties in Eq. 32, as ``scipy.stats.rankdata``: ``"dense"`` (the reference code's
-            default), ``"average"``, ``"min"``, ``"ordinal"``.
-        reg_covar, max_iter, tol: of the mixture's EM.
+        achieved_goal_key: Defaults to ``"achieved_goal"`` (features: ``("next", achieved_goal_key)``).
+        n_components: mixture components. Defaults to 3.
+        weight_concentration_prior_type: the mixture's weight prior. Defaults to ``"dirichlet_process"``.
+        fit_every: environment steps between refits. Defaults to 5,000.
+        fit_trajectories: trajectories per fit (``None``: all stored, as the reference). Defaults to ``None``.
+        min_trajectories: stored trajectories needed for a fit (at least ``n_components``). Defaults to 3.
+        rank_method: ties in the ranking, as ``scipy.stats.rankdata``: ``"dense"`` (the reference),
+            ``"average"``, ``"min"``, ``"ordinal"``.
+        temperature: the priority exponent is ``1 / (temperature + 0.01)``. Defaults to 1.0.
+        mixture_kwargs: further ``BayesianGaussianMixture`` arguments (scikit-learn's defaults otherwise, as
+            the reference: full covariances, ``max_iter=100``, ``tol=1e-3``, ``reg_covar=1e-6``).
         relabel: optional ``(storage, index) -> info`` applied to the sampled indices.
-        dtype: dtype of the features and the mixture (float64: float32 Cholesky factorisations of nearly
-            singular ~100-dimensional covariances fail).
 
     Example:
         >>> import torch
@@ -121,7 +138,7 @@ class MEPSampler(Sampler):
         >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
         >>> from torchrl_mega.replay import RFAABWriter
         >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1000), writer=RFAABWriter(),
-        ...     sampler=MEPSampler(5, fit_every=10), batch_size=32)
+        ...     sampler=MEPSampler(5, fit_every=100), batch_size=32)
         >>> for _ in range(20):
         ...     ag = torch.randn(6, 2).cumsum(0)
         ...     done = torch.zeros(5, 1, dtype=torch.bool); done[-1] = True
@@ -129,8 +146,8 @@ class MEPSampler(Sampler):
         ...         ("next", "done"): done}, [5]))
         >>> rb.sample()["achieved_goal"].shape
         torch.Size([32, 2])
-        >>> rb.sampler.priorities()[1].shape
-        torch.Size([20])
+        >>> rb.sampler.fits, rb.sampler.priorities()[1].shape
+        (1, torch.Size([20]))
     """
 
     def __init__(
@@ -139,15 +156,14 @@ class MEPSampler(Sampler):
         *,
         achieved_goal_key: NestedKey = "achieved_goal",
         n_components: int = 3,
-        fit_every: int = 100,
-        fit_trajectories: int | None = 10_000,
-        min_trajectories: int = 10,
+        weight_concentration_prior_type: str = "dirichlet_process",
+        fit_every: int = 5_000,
+        fit_trajectories: int | None = None,
+        min_trajectories: int = 3,
         rank_method: str = "dense",
-        reg_covar: float = 1e-6,
-        max_iter: int = 100,
-        tol: float = 1e-3,
+        temperature: float = 1.0,
+        mixture_kwargs: Mapping[str, Any] | None = None,
         relabel: Relabel | None = None,
-        dtype: torch.dtype = torch.float64,
     ) -> None:
         super().__init__()
         if fit_every < 1:
@@ -155,29 +171,46 @@ class MEPSampler(Sampler):
         if rank_method not in RANK_METHODS:
             raise ValueError(f"rank_method must be one of {RANK_METHODS}, got {rank_method!r}")
         self.episode_length = None if episode_length is None else int(episode_length)
-        self.achieved_goal_key = unravel_key(achieved_goal_key)
         self.next_achieved_key = unravel_key(("next", achieved_goal_key))
+        self.n_components = int(n_components)
+        self.weight_concentration_prior_type = weight_concentration_prior_type
         self.fit_every = int(fit_every)
         self.fit_trajectories = None if fit_trajectories is None else int(fit_trajectories)
-        self.min_trajectories = max(int(min_trajectories), int(n_components))
+        self.min_trajectories = max(int(min_trajectories), self.n_components)
         self.rank_method = rank_method
+        self.temperature = float(temperature)
+        self.mixture_kwargs = dict(mixture_kwargs or {})
         self.relabel = relabel
-        self.dtype = dtype
-        self.model = GaussianMixtureDensity(
-            n_components=n_components, reg_covar=reg_covar, max_iter=max_iter, tol=tol
-        )
+        self.model: BayesianGaussianMixture | None = None
+        self.env_steps = 0
         self.calls = 0
         self.fits = 0
         self.failed_fits = 0
-        # Scores of the trajectories seen so far, by episode id (sorted), from the current mixture.
+        self._fit_period = 0  # env_steps // fit_every at the last fit attempt
+        # Eq. 31's shift and scale from the last fit: later trajectories are scored against them.
+        self._offset = 0.0
+        self._scale = 1.0
+        # Surprises of the trajectories seen so far, by episode id (sorted), from the current mixture.
         self._scored_episode = torch.zeros(0, dtype=torch.long)
-        self._scored_nll = torch.zeros(0, dtype=torch.float64)
-        # The table of the last call: trajectory start slots, lengths, episode ids and priorities.
+        self._scored_q = torch.zeros(0, dtype=torch.float64)
+        # The table of the last call: trajectory start slots, lengths, episode ids and probabilities.
         self._start = torch.zeros(0, dtype=torch.long)
         self._length = torch.zeros(0, dtype=torch.long)
         self._episode = torch.zeros(0, dtype=torch.long)
         self._priority: torch.Tensor | None = None
         self._q: torch.Tensor | None = None
+
+    @property
+    def fitted(self) -> bool:
+        return self.model is not None
+
+    # -- env steps: every transition the buffer receives ---------------------------------------------------
+    def extend(self, index: torch.Tensor) -> None:
+        # The writer returns one index per incoming transition (-1 while its episode is unfinished).
+        self.env_steps += int(torch.as_tensor(index).numel())
+
+    def add(self, index: int | torch.Tensor) -> None:
+        self.env_steps += int(torch.as_tensor(index).numel())
 
     # -- trajectories ----------------------------------------------------------------------------------
     def trajectories(self, storage: TensorStorage) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -196,74 +229,89 @@ class MEPSampler(Sampler):
         return start, end - start + 1, episode[start]
 
     def features(self, storage: TensorStorage, start: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
-        """``[M, (T + 1) * G]`` concatenated achieved goals ``g'_0 .. g'_T`` of the given trajectories."""
-        data = storage._storage
+        """``[M, T * G]`` float64 concatenated next achieved goals of the given trajectories."""
         horizon = self.episode_length if self.episode_length is not None else int(length.max())
-        pos = torch.arange(horizon + 1, device=start.device)
-        last = start + length - 1
-        slot = torch.minimum(start[:, None] + pos[None], last[:, None])
-        goals = data.get(self.achieved_goal_key)[slot].to(self.dtype)  # [M, T + 1, G]
-        final = data.get(self.next_achieved_key)[last].to(self.dtype)  # [M, G]
-        # g'_j for j >= length is the final achieved goal (the padding of shorter episodes).
-        beyond = pos[None] >= length[:, None]
-        goals = torch.where(beyond.unsqueeze(-1), final.unsqueeze(1), goals)
+        pos = torch.arange(horizon, device=start.device)
+        # Past its end a shorter episode repeats its final next achieved goal.
+        slot = torch.minimum(start[:, None] + pos[None], (start + length - 1)[:, None])
+        goals = storage._storage.get(self.next_achieved_key)[slot].to(torch.float64)  # [M, T, G]
         return goals.reshape(goals.shape[0], -1)
 
-    def _score(self, storage: TensorStorage, start: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
-        out = torch.empty(start.shape[0], dtype=torch.float64, device=start.device)
+    def _nll(self, storage: TensorStorage, start: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+        """The mixture's negative log-likelihood of the given trajectories, ``[M]`` float64."""
+        assert self.model is not None
+        out = torch.empty(start.shape[0], dtype=torch.float64)
         chunk = 4096
         for i in range(0, start.shape[0], chunk):
-            x = self.features(storage, start[i : i + chunk], length[i : i + chunk])
-            out[i : i + chunk] = -self.model.log_prob(x).to(torch.float64)
-        return out
+            x = self.features(storage, start[i : i + chunk], length[i : i + chunk]).cpu().numpy()
+            out[i : i + chunk] = torch.from_numpy(-self.model.score_samples(x))
+        return out.to(start.device)
 
-    def _fit(self, storage: TensorStorage, start: torch.Tensor, length: torch.Tensor) -> bool:
+    def _surprise(self, nll: torch.Tensor) -> torch.Tensor:
+        return (nll - self._offset).clamp_min(0.0) / self._scale
+
+    def _fit(self, storage: TensorStorage, start: torch.Tensor, length: torch.Tensor) -> torch.Tensor | None:
+        """Refits the mixture; returns the surprises of the given trajectories (``None``: the fit failed)."""
         if self.episode_length is None:
             self.episode_length = int(length.max())
-        subset = (
-            start.shape[0] if self.fit_trajectories is None else min(self.fit_trajectories, start.shape[0])
+        pick = torch.arange(start.shape[0], device=start.device)
+        if self.fit_trajectories is not None and self.fit_trajectories < start.shape[0]:
+            pick = torch.randperm(start.shape[0], device=start.device)[: self.fit_trajectories]
+        model = BayesianGaussianMixture(
+            n_components=self.n_components,
+            weight_concentration_prior_type=self.weight_concentration_prior_type,
+            random_state=int(torch.randint(2**31 - 1, ())),
+            **self.mixture_kwargs,
         )
-        pick = torch.randperm(start.shape[0], device=start.device)[:subset]
         try:
-            self.model.fit(self.features(storage, start[pick], length[pick]))
-        except ValueError:
+            with warnings.catch_warnings():
+                # Not converging within max_iter is routine here (the reference ignores it): see converged_.
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                model.fit(self.features(storage, start[pick], length[pick]).cpu().numpy())
+        except (ValueError, np.linalg.LinAlgError):
             self.failed_fits += 1
-            return False
+            return None
+        self.model = model
         self.fits += 1
-        return True
+        nll = self._nll(storage, start, length)
+        self._offset = float(nll.min())
+        total = float((nll - self._offset).sum())
+        self._scale = total if total > 0 else 1.0
+        return self._surprise(nll)
+
+    def _lookup(
+        self, storage: TensorStorage, start: torch.Tensor, length: torch.Tensor, episode: torch.Tensor
+    ) -> torch.Tensor:
+        """Cached surprises by episode id; trajectories not seen yet are scored now."""
+        q = torch.empty(start.shape[0], dtype=torch.float64, device=start.device)
+        known = self._scored_episode.to(episode.device)
+        if known.numel():
+            pos = torch.searchsorted(known, episode).clamp_max(known.numel() - 1)
+            hit = known[pos] == episode
+            q[hit] = self._scored_q.to(episode.device)[pos[hit]]
+        else:
+            hit = torch.zeros_like(episode, dtype=torch.bool)
+        new = (~hit).nonzero().squeeze(-1)
+        if new.numel():
+            q[new] = self._surprise(self._nll(storage, start[new], length[new]))
+        return q
 
     def _refresh(self, storage: TensorStorage) -> None:
         start, length, episode = self.trajectories(storage)
         self._start, self._length, self._episode = start, length, episode
         self._priority = self._q = None
-        if start.shape[0] < self.min_trajectories:
-            return
-        refit = (self.calls - 1) % self.fit_every == 0 or not self.model.fitted
-        if refit and self._fit(storage, start, length):
-            nll = self._score(storage, start, length)
-        elif self.model.fitted:
-            nll = self._lookup(storage, start, length, episode)
-        else:
+        period = self.env_steps // self.fit_every
+        q = None
+        if period > self._fit_period and start.shape[0] >= self.min_trajectories:
+            self._fit_period = period  # one attempt per period, failed or not
+            q = self._fit(storage, start, length)
+        if q is None and self.fitted:
+            q = self._lookup(storage, start, length, episode)
+        if q is None:
             return
         order = torch.argsort(episode)
-        self._scored_episode, self._scored_nll = episode[order], nll[order]
-        self._q, self._priority = mep_priorities(nll, self.rank_method)
-
-    def _lookup(
-        self, storage: TensorStorage, start: torch.Tensor, length: torch.Tensor, episode: torch.Tensor
-    ) -> torch.Tensor:
-        nll = torch.empty(start.shape[0], dtype=torch.float64, device=start.device)
-        known = self._scored_episode.to(episode.device)
-        if known.numel():
-            pos = torch.searchsorted(known, episode).clamp_max(known.numel() - 1)
-            hit = known[pos] == episode
-            nll[hit] = self._scored_nll.to(episode.device)[pos[hit]]
-        else:
-            hit = torch.zeros_like(episode, dtype=torch.bool)
-        new = (~hit).nonzero().squeeze(-1)
-        if new.numel():
-            nll[new] = self._score(storage, start[new], length[new])
-        return nll
+        self._scored_episode, self._scored_q = episode[order], q[order]
+        self._q, self._priority = q, mep_priorities(q, self.rank_method, self.temperature)
 
     # -- Sampler ---------------------------------------------------------------------------------------
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict[str, Any]]:
@@ -285,13 +333,15 @@ class MEPSampler(Sampler):
         info = self.relabel(storage, index) if self.relabel is not None else {}
         return index, info
 
-    def priorities(self) -> tuple[torch.Tensor, torch.Tensor] | tuple[None, None]:
-        """``(q, qbar)`` (Eqs. 31-32) of the trajectories of the last :meth:`sample` call, in the order of
-        :meth:`trajectories`; ``(None, None)`` while sampling is uniform."""
+    def priorities(self) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """``(q, p)`` of the trajectories of the last :meth:`sample` call (in :meth:`trajectories` order):
+        their surprises (Eq. 31) and sampling probabilities; ``p`` is ``None`` while sampling is uniform."""
         return self._q, self._priority
 
     def metrics(self) -> dict[str, float]:
         out = {"mep_fits": float(self.fits), "mep_failed_fits": float(self.failed_fits)}
+        if self.model is not None:
+            out["mep_converged"] = float(self.model.converged_)
         if self._priority is not None:
             out["mep_trajectories"] = float(self._priority.numel())
             out["mep_max_priority_ratio"] = float(self._priority.max() * self._priority.numel())
@@ -300,28 +350,36 @@ class MEPSampler(Sampler):
     # -- state -----------------------------------------------------------------------------------------
     def _empty(self) -> None:
         self._scored_episode = torch.zeros(0, dtype=torch.long)
-        self._scored_nll = torch.zeros(0, dtype=torch.float64)
+        self._scored_q = torch.zeros(0, dtype=torch.float64)
         self._priority = self._q = None
 
     def state_dict(self) -> dict[str, Any]:
         return {
-            "model": self.model.state_dict(),
+            "model": self.model,  # the fitted scikit-learn estimator (pickled)
             "episode_length": self.episode_length,
+            "env_steps": self.env_steps,
+            "fit_period": self._fit_period,
+            "offset": self._offset,
+            "scale": self._scale,
             "calls": self.calls,
             "fits": self.fits,
             "failed_fits": self.failed_fits,
             "scored_episode": self._scored_episode.cpu(),
-            "scored_nll": self._scored_nll.cpu(),
+            "scored_q": self._scored_q.cpu(),
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        self.model.load_state_dict(state_dict["model"])
+        self.model = state_dict["model"]
         self.episode_length = state_dict["episode_length"]
+        self.env_steps = int(state_dict["env_steps"])
+        self._fit_period = int(state_dict["fit_period"])
+        self._offset = float(state_dict["offset"])
+        self._scale = float(state_dict["scale"])
         self.calls = int(state_dict["calls"])
         self.fits = int(state_dict["fits"])
         self.failed_fits = int(state_dict["failed_fits"])
         self._scored_episode = state_dict["scored_episode"]
-        self._scored_nll = state_dict["scored_nll"]
+        self._scored_q = state_dict["scored_q"]
         self._priority = self._q = None
 
     def dumps(self, path: str | Path) -> None:
@@ -334,6 +392,6 @@ class MEPSampler(Sampler):
 
     def __repr__(self) -> str:
         return (
-            f"{type(self).__name__}(episode_length={self.episode_length}, fit_every={self.fit_every}, "
-            f"fits={self.fits}, rank_method={self.rank_method!r})"
+            f"{type(self).__name__}(episode_length={self.episode_length}, fit_every={self.fit_every} env "
+            f"steps, fits={self.fits}, rank_method={self.rank_method!r})"
         )

@@ -8,7 +8,8 @@ selector (all): ``name`` (mega, omega, diverse, achieved, minq, goaldisc, entrop
 ``cutoff_window`` (10), ``cutoff_lower_at`` (0.7), ``cutoff_raise_at`` (0.3), ``cutoff_step`` (1).
 omega: ``bias`` (-3), ``kl_every`` (100), ``kl_samples`` (1000).
 goaldisc: ``train_every`` (250), ``batch_size`` (100), ``history`` (200), ``train_steps`` (1), ``lr`` (1e-3),
-``hidden`` (null: the critic's), ``layer_norm`` (null: the critic's).
+``hidden`` and ``layer_norm`` (the critic's: ``conf/selector/goaldisc.yaml`` interpolates ``agent.hidden`` and
+``agent.layer_norm``; null: 3 x 512 with LayerNorm, the paper's critic).
 entropy_gain: ``num_achieved`` (10), ``conditional_fit_every`` (null: the episode length T),
 ``conditional_samples`` (10000), ``kernel`` (null: the density's, else gaussian), ``bandwidth`` (null: the
 density's, else 0.1).
@@ -202,15 +203,15 @@ def _omega(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
 
 
 def _goaldisc(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
-    hidden = _get(cfg, "hidden", None)
-    layer_norm = _get(cfg, "layer_norm", None)
+    # The critic's shape comes from the config (plain values), never from the agent's modules.
     return GoalDiscSelector(
         refs["replay"],
         refs["agent"],
         obs_dim=refs["obs_dim"],
         goal_dim=refs["goal_dim"],
-        hidden=None if hidden is None else _tuple(hidden),
-        layer_norm=None if layer_norm is None else bool(layer_norm),
+        hidden=_tuple(_get(cfg, "hidden", (512, 512, 512))),
+        layer_norm=bool(_get(cfg, "layer_norm", True)),
+        device=refs["device"],
         train_every=int(_get(cfg, "train_every", 250)),
         batch_size=int(_get(cfg, "batch_size", 100)),
         history=int(_get(cfg, "history", 200)),
@@ -268,9 +269,8 @@ def make_selector(
 
     Keyword Args:
         replay: the training replay buffer (candidates, density fits).
-        agent: the :class:`~torchrl_mega.agent.GoalConditionedAgent` (Q cutoff, MinQ, GoalDisc's normaliser
-            and architecture; its ``loss.gamma`` sets the cutoff's floor). May be ``None`` for selectors that
-            use no Q-values.
+        agent: the :class:`~torchrl_mega.agent.GoalConditionedAgent` (Q cutoff, MinQ; its ``loss.gamma``
+            sets the cutoff's floor). May be ``None`` for selectors that use no Q-values.
         reward_fn: the env's reward function; no current selector needs it (success is tracked by the
             goal-selection transform), accepted so that all selectors share one call.
         density_cfg: the density config (``conf/density``); default a KDE.

@@ -19,31 +19,32 @@ from torchrl.data import ReplayBuffer
 from torchrl_mega.agent.networks import make_mlp
 from torchrl_mega.selection.candidates import NEXT_ACHIEVED_KEY
 from torchrl_mega.selection.cutoff import QCutoff
-from torchrl_mega.selection.selectors import Candidates, CandidateSelector, masked_argmin, module_device
+from torchrl_mega.selection.selectors import (
+    Candidates,
+    CandidateSelector,
+    masked_argmin,
+    module_device,
+    on_cadence,
+)
 
-__all__ = ["GoalDiscSelector", "critic_architecture"]
-
-
-def critic_architecture(agent: nn.Module) -> tuple[tuple[int, ...], bool]:
-    """``(hidden widths, layer_norm)`` of a :class:`~torchrl_mega.agent.GoalConditionedAgent`'s critic."""
-    critic = agent.__dict__.get("critic")
-    net = getattr(getattr(critic, "module", critic), "net", None)
-    if not isinstance(net, nn.Sequential):
-        raise ValueError("cannot read the critic's architecture: pass hidden= and layer_norm= explicitly")
-    linears = [m for m in net if isinstance(m, nn.Linear)]
-    return tuple(m.out_features for m in linears[:-1]), any(isinstance(m, nn.LayerNorm) for m in net)
+__all__ = ["GoalDiscSelector"]
 
 
 class GoalDiscSelector(CandidateSelector):
     """The candidate of most intermediate predicted difficulty: ``argmin |D(s0, g) - 0.5|``; no cutoff.
 
-    ``D = sigmoid(MLP(normalise(concat(s0, g))))`` with the critic's architecture (hidden widths, LayerNorm,
-    GELU, orthogonal init) and the agent's observation/goal normaliser (the inputs the critic sees). It learns
-    from finished training episodes, handed over by the goal-selection transform through
-    :meth:`episode_end` (start observation, behavioural goal, intrinsic success), kept in a ring of the
-    ``history`` (200) most recent. Every ``train_every`` (250) optimisation steps it takes ``train_steps``
-    (1) Adam steps of binary cross entropy on ``batch_size`` (100) episodes drawn without replacement from
-    that ring.
+    ``D = sigmoid(MLP(concat(s0, g)))`` on the raw (not normalised) start observation and goal, as the
+    reference. The MLP has the critic's architecture (``hidden`` widths, LayerNorm, GELU, orthogonal init):
+    pass the critic's ``hidden`` and ``layer_norm`` (the factory fills them from ``agent.hidden`` and
+    ``agent.layer_norm``); nothing is read from the agent. It learns from finished training episodes, handed
+    over by the goal-selection transform through :meth:`episode_end` (start observation, behavioural goal,
+    and the target: whether that goal was achieved during the episode), kept in a ring of the ``history``
+    (200) most recent.
+    Every ``train_every`` (250) optimisation steps, counted from the first one (steps 1, 251, ...), once
+    more than ``batch_size`` episodes were recorded, it takes ``train_steps`` (1) Adam steps of binary cross
+    entropy, each on ``batch_size`` (100) episodes drawn with replacement from that ring. The target is
+    whether the goal was achieved at any step, the last one included (``achieved`` of :meth:`episode_end`,
+    as the reference's success predictor), unlike the intrinsic success the cutoff learns from.
 
     The paper uses no cutoff with GoalDisc (pass ``cutoff=None``, the default); one can be given for the
     ablation.
@@ -52,19 +53,21 @@ class GoalDiscSelector(CandidateSelector):
 
     Args:
         replay: the replay buffer (candidates).
-        agent: the agent (normaliser and critic architecture; Q-values if a cutoff is given).
+        agent: the agent (its device; Q-values if a cutoff is given). Optional.
 
     Keyword Args:
         obs_dim, goal_dim: input sizes.
-        hidden, layer_norm: the network's architecture (default: the critic's).
+        hidden: the critic's hidden widths. Defaults to ``(512, 512, 512)`` (the paper's critic).
+        layer_norm: LayerNorm after each hidden layer, as the critic. Defaults to ``True``.
         train_every: optimisation steps between trainings. Defaults to 250.
-        batch_size: episodes per training batch. Defaults to 100.
+        batch_size: episodes per training batch (drawn with replacement). Defaults to 100.
         history: most recent episodes kept. Defaults to 200.
         train_steps: Adam steps per training. Defaults to 1.
         lr: Adam learning rate. Defaults to 1e-3.
         cutoff: optional :class:`QCutoff`.
         num_candidates: ``N``. Defaults to 100.
-        normalizer: the input normaliser (default: ``agent.normalizer``; ``None`` without an agent).
+        candidate_key: the stored entry candidates are drawn from. Defaults to the next achieved goal.
+        device: where the discriminator lives. Defaults to the agent's device (CPU without an agent).
 
     Example:
         >>> import torch
@@ -86,8 +89,8 @@ class GoalDiscSelector(CandidateSelector):
         *,
         obs_dim: int,
         goal_dim: int,
-        hidden: Sequence[int] | None = None,
-        layer_norm: bool | None = None,
+        hidden: Sequence[int] = (512, 512, 512),
+        layer_norm: bool = True,
         train_every: int = 250,
         batch_size: int = 100,
         history: int = 200,
@@ -96,30 +99,21 @@ class GoalDiscSelector(CandidateSelector):
         cutoff: QCutoff | None = None,
         num_candidates: int = 100,
         candidate_key: NestedKey = NEXT_ACHIEVED_KEY,
-        normalizer: nn.Module | None = None,
+        device: torch.device | str | None = None,
     ) -> None:
         super().__init__(
             replay, agent, cutoff=cutoff, num_candidates=num_candidates, candidate_key=candidate_key
         )
         if min(train_every, batch_size, history, train_steps) < 1:
             raise ValueError("train_every, batch_size, history and train_steps must be positive")
-        if hidden is None or layer_norm is None:
-            if agent is None:
-                raise ValueError("GoalDiscSelector needs the agent or an explicit hidden= and layer_norm=")
-            arch_hidden, arch_norm = critic_architecture(agent)
-            hidden = arch_hidden if hidden is None else hidden
-            layer_norm = arch_norm if layer_norm is None else layer_norm
-        if normalizer is None and agent is not None:
-            normalizer = getattr(agent, "normalizer", None)
-        self.__dict__["normalizer"] = normalizer  # the agent's, referenced (saved with the agent)
         self.obs_dim, self.goal_dim = int(obs_dim), int(goal_dim)
         self.train_every = int(train_every)
         self.batch_size = int(batch_size)
         self.history = int(history)
         self.train_steps = int(train_steps)
-        device = module_device(agent)
+        device = torch.device(device) if device is not None else module_device(agent)
         self.discriminator = make_mlp(
-            self.obs_dim + self.goal_dim, 1, hidden=tuple(hidden), layer_norm=bool(layer_norm)
+            self.obs_dim + self.goal_dim, 1, hidden=tuple(int(h) for h in hidden), layer_norm=bool(layer_norm)
         ).to(device)
         self.optimizer = torch.optim.Adam(self.discriminator.parameters(), lr=lr)
         self.register_buffer("_start", torch.zeros(self.history, self.obs_dim, device=device))
@@ -138,14 +132,15 @@ class GoalDiscSelector(CandidateSelector):
         """Episodes in the ring (at most ``history``)."""
         return min(int(self._written), self.history)
 
+    @property
+    def num_recorded(self) -> int:
+        """Episodes recorded since construction (training waits for more than ``batch_size``)."""
+        return int(self._written)
+
     # -- the discriminator -----------------------------------------------------------------------------
     def logits(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """``[...]`` logits of ``D(s0, g)`` for ``observation [..., obs]`` and ``goal [..., G]``."""
-        x = torch.cat([observation, goal], -1).to(self.device)
-        normalizer = self.__dict__["normalizer"]
-        if normalizer is not None:
-            x = normalizer(x)
-        return self.discriminator(x).squeeze(-1)
+        """``[...]`` logits of ``D(s0, g)`` for raw ``observation [..., obs]`` and ``goal [..., G]``."""
+        return self.discriminator(torch.cat([observation, goal], -1).to(self.device)).squeeze(-1)
 
     @torch.no_grad()
     def predict(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
@@ -162,13 +157,14 @@ class GoalDiscSelector(CandidateSelector):
             self._written += 1
 
     def train_discriminator(self) -> float | None:
-        """``train_steps`` BCE steps on ``batch_size`` of the most recent episodes; returns the last loss."""
+        """``train_steps`` BCE steps, each on ``batch_size`` episodes drawn with replacement from the ring of
+        the most recent; returns the last loss (``None`` with no episode recorded)."""
         size = self.num_episodes
         if size == 0:
             return None
         loss = None
         for _ in range(self.train_steps):
-            index = torch.randperm(size, device=self.device)[: self.batch_size]
+            index = torch.randint(size, (self.batch_size,), device=self.device)
             logits = self.logits(self._start[index], self._goal[index])
             loss = nn.functional.binary_cross_entropy_with_logits(logits, self._success[index])
             self.optimizer.zero_grad(set_to_none=True)
@@ -184,7 +180,11 @@ class GoalDiscSelector(CandidateSelector):
         intrinsic_success: torch.Tensor,
         start_observation: torch.Tensor | None = None,
         behavioural_goal: torch.Tensor | None = None,
+        achieved: torch.Tensor | None = None,
     ) -> None:
+        """Records finished episodes: the raw ``start_observation [k, obs]`` and ``behavioural_goal [k, G]``
+        (the inputs) and ``achieved [k]``, whether the goal was reached at any step (the targets; without it,
+        ``intrinsic_success [k]``)."""
         super().episode_end(intrinsic_success, start_observation, behavioural_goal)
         if start_observation is None or behavioural_goal is None:
             raise ValueError(
@@ -192,11 +192,14 @@ class GoalDiscSelector(CandidateSelector):
                 "episode: call episode_end(success, start_observation, behavioural_goal) (the "
                 "GoalSelectionTransform does)"
             )
-        self._record(start_observation, behavioural_goal, intrinsic_success.reshape(-1))
+        target = intrinsic_success if achieved is None else achieved
+        self._record(start_observation, behavioural_goal, target.reshape(-1))
 
     def optimization_step(self, step: int) -> None:
+        """Trains the discriminator when ``step`` (1 at the first optimisation step) is on the cadence."""
         super().optimization_step(step)
-        if step % self.train_every == 0:
+        # As the reference: on the cadence only, and only once more than a batch of episodes was recorded.
+        if on_cadence(step, self.train_every) and self.num_recorded > self.batch_size:
             self.train_discriminator()
 
     def _choose(self, ctx: Candidates) -> torch.Tensor:

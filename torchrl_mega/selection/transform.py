@@ -17,6 +17,11 @@ from torchrl_mega.selection.base import GoalSelector
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
+def _accepts(method: Callable, name: str) -> bool:
+    parameters = inspect.signature(method).parameters
+    return name in parameters or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values())
+
+
 class GoalSelectionTransform(Transform):
     """Replaces the goal the policy reads by a behavioural goal chosen by a :class:`GoalSelector`.
 
@@ -42,7 +47,8 @@ class GoalSelectionTransform(Transform):
     the env resets, pass ``ended_episode_candidates=False`` (the episode would otherwise count twice).
 
     When an episode ends, the selector's :meth:`~GoalSelector.episode_end` receives its intrinsic success
-    (the cutoff mechanism learns from it), its first observation and its behavioural goal (GoalDisc learns
+    (the cutoff mechanism learns from it), its first observation and its behavioural goal, and, if it takes
+    an ``achieved`` argument, whether the goal was reached at any step including the last (GoalDisc learns
     from those). Only the envs being reset (the ``"_reset"`` mask of a partial reset) get a new goal; the
     others keep theirs. Evaluation envs simply do without this transform.
 
@@ -106,10 +112,8 @@ class GoalSelectionTransform(Transform):
         self.success_reward = success_reward
         self.ended_episode_candidates = bool(ended_episode_candidates)
         # a selector written against the three-argument select() still works: it just gets no recent goals
-        parameters = inspect.signature(selector.select).parameters
-        self._selector_takes_recent = "recent" in parameters or any(
-            p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()
-        )
+        self._selector_takes_recent = _accepts(selector.select, "recent")
+        self._episode_end_takes_achieved = _accepts(selector.episode_end, "achieved")
         self._start_observation: torch.Tensor | None = None
         # achieved goals of each env's running episode: [envs, capacity, G], lengths [envs], and an upper
         # bound on the longest (a Python int, so that appending needs no host synchronisation)
@@ -219,10 +223,17 @@ class GoalSelectionTransform(Transform):
         if done is not None and bool(done.any()):
             ended = done.reshape(success.shape[:-1])
             start = self._start_observation
+            # GoalDisc's target counts the last step too (the reference's success predictor does)
+            extra = (
+                {"achieved": (success | reached)[ended].reshape(-1)}
+                if self._episode_end_takes_achieved
+                else {}
+            )
             self.selector.episode_end(
                 success[ended].reshape(-1),
                 start_observation=None if start is None or start.shape[:-1] != ended.shape else start[ended],
                 behavioural_goal=goal[ended],
+                **extra,
             )
         return next_tensordict
 
