@@ -6,6 +6,7 @@ env:
   name: pointmaze
   id: torchrl_mega/PointMaze-v0
   kwargs: {}
+  batched: true   # BatchedPointMazeEnv: the N envs in one vectorised torch env (false: SerialEnv of the gym id)
   max_episode_steps: 50
   terminate_on_success: true
   eval_success: any

@@ -33,7 +33,11 @@ from torchrl_mega.plotting.maze import plot_pointmaze
 
 ENV_ID = "torchrl_mega/PointMaze-v0"
 PASSAGES_JSON = Path(__file__).parents[2].parent / "shared" / "data" / "pointmaze_passages.json"
-EPS = 1e-4  # default push-back
+EPS = 1e-4  # the fixed push-back of the tests that need exact positions (push_back=EPS)
+MAX_PUSH = 0.01  # the reference's random push-off is U[0, 0.01)
+# The reference's measured regions (method-details.md): margins from walls only, not from open sides.
+START_LOW, START_HIGH = (-0.45, -0.45), (0.5, 0.5)
+GOAL_LOW, GOAL_HIGH = (8.5, 8.5), (9.325, 9.325)
 
 
 def _load_json_passages() -> set[tuple[tuple[int, int], tuple[int, int]]]:
@@ -83,6 +87,16 @@ def _segments_intersect(a: np.ndarray, b: np.ndarray, walls: np.ndarray) -> np.n
         hi = np.minimum(np.maximum(A[..., ax], B[..., ax]), np.maximum(C[..., ax], D[..., ax]))
         overlap &= lo <= hi
     return straddle & (~collinear | overlap)
+
+
+class _Uniforms:
+    """Stands in for a NumPy generator: ``random(size)`` hands out given uniforms (to replay draws)."""
+
+    def __init__(self, u: np.ndarray) -> None:
+        self.u = np.asarray(u, dtype=np.float64)
+
+    def random(self, size: tuple[int, ...]) -> np.ndarray:
+        return self.u.reshape(size).copy()
 
 
 def _cells(xy: np.ndarray) -> np.ndarray:
@@ -183,9 +197,12 @@ def test_cell_helpers() -> None:
 
 
 # --- dynamics ---------------------------------------------------------------------------------------
-def test_random_and_adversarial_moves_never_cross_walls(reference_passages: set) -> None:
+@pytest.mark.parametrize("push_back", [None, EPS])
+def test_random_and_adversarial_moves_never_cross_walls(
+    reference_passages: set, push_back: float | None
+) -> None:
     rng = np.random.default_rng(12345)
-    dyn = PointMazeDynamics()
+    dyn = PointMazeDynamics(push_back=push_back)
     walls = _walls_from_passages(reference_passages)
     n, steps = 2000, 150
     pos = rng.uniform(-0.5 + 1e-3, 9.5 - 1e-3, size=(n, 2))
@@ -197,7 +214,8 @@ def test_random_and_adversarial_moves_never_cross_walls(reference_passages: set)
         change = rng.random(n) < 0.1
         sticky[change] = compass[rng.integers(0, 8, size=change.sum())]
         act = _adversarial_actions(rng, pos, sticky)
-        new = dyn.step(pos, act)
+        u = rng.random((n, 2))  # the push-off draws, replayed below for the single-point path
+        new = dyn.step(pos, act, rng=_Uniforms(u))
         clipped = np.clip(act, -0.95, 0.95)
         blocked_moves += int(np.any(~np.isclose(new, pos + clipped, atol=0, rtol=0), axis=1).sum())
 
@@ -207,8 +225,8 @@ def test_random_and_adversarial_moves_never_cross_walls(reference_passages: set)
         hits = _segments_intersect(pos, new, walls)
         assert not hits.any(), f"step {t}: {pos[hits.any(1)][:3]} -> {new[hits.any(1)][:3]}"
         # A move never goes further than its clipped action, per axis (a start closer to a wall than
-        # the push-back can be pushed back by up to that distance).
-        assert np.all(np.abs(new - pos) <= np.maximum(np.abs(clipped), EPS) + 1e-12)
+        # the push-off can be pushed back by up to that distance).
+        assert np.all(np.abs(new - pos) <= np.maximum(np.abs(clipped), dyn.max_push) + 1e-12)
         # Cells change only through open passages (diagonal moves: through the intermediate cell).
         c0, c1 = _cells(pos), _cells(new)
         assert np.all(np.abs(c1 - c0) <= 1)
@@ -229,7 +247,8 @@ def test_random_and_adversarial_moves_never_cross_walls(reference_passages: set)
                 assert tuple(sorted((a, b))) in reference_passages, f"jumped {a} -> {b}"
         # The single-point fast path is bit-identical to the batched core.
         for i in range(0, n, 25):
-            assert dyn.step_xy(*pos[i].tolist(), *act[i].tolist()) == tuple(new[i].tolist())
+            xy = dyn.step_xy(*pos[i].tolist(), *act[i].tolist(), rng=_Uniforms(u[i]))
+            assert xy == tuple(new[i].tolist())
         pos = new
     # The adversarial mix must really have pressed against walls a lot.
     assert blocked_moves > 0.2 * n * steps
@@ -278,7 +297,7 @@ def test_sliding_keeps_the_parallel_component(push_back: float) -> None:
 
 
 def test_corners_and_passages() -> None:
-    dyn = PointMazeDynamics()
+    dyn = PointMazeDynamics(push_back=EPS)
     # Cell (0, 0): outer walls south and west. A diagonal into that corner is stopped on both axes.
     np.testing.assert_allclose(
         dyn.step([[-0.2, -0.2]], [[-0.9, -0.9]]), [[-0.5 + EPS, -0.5 + EPS]], atol=1e-12
@@ -315,32 +334,130 @@ def test_corners_and_passages() -> None:
     assert dyn.step(np.zeros((7, 2)), np.array([0.1, 0.2])).shape == (7, 2)
 
 
-def test_start_and_goal_distributions() -> None:
-    dyn = PointMazeDynamics()
+@pytest.mark.parametrize("regions", ["walls", "cell"])
+def test_start_and_goal_distributions(regions: str) -> None:
+    dyn = PointMazeDynamics(regions=regions)
     rng = np.random.default_rng(7)
-    for sample, cell, margin in (
-        (dyn.sample_start, START_CELL, START_MARGIN),
-        (dyn.sample_goal, GOAL_CELL, GOAL_MARGIN),
-    ):
-        pts = sample(rng, 40_000) - np.asarray(cell, float)
-        half = 0.5 - margin
+    if regions == "walls":  # the reference's regions, the default
+        boxes = ((START_LOW, START_HIGH), (GOAL_LOW, GOAL_HIGH))
+    else:  # the margin from every side of the cell
+        boxes = tuple(
+            (np.asarray(cell, float) - (0.5 - m), np.asarray(cell, float) + (0.5 - m))
+            for cell, m in ((START_CELL, START_MARGIN), (GOAL_CELL, GOAL_MARGIN))
+        )
+    for sample, (low, high) in zip((dyn.sample_start, dyn.sample_goal), boxes, strict=True):
+        low, high = np.asarray(low, float), np.asarray(high, float)
+        pts = sample(rng, 40_000)
         assert pts.shape == (40_000, 2) and pts.dtype == np.float64
-        assert np.all(np.abs(pts) <= half)
-        assert np.all(pts.min(0) < -half + 1e-3) and np.all(pts.max(0) > half - 1e-3)
-        hist, _, _ = np.histogram2d(pts[:, 0], pts[:, 1], bins=5, range=[[-half, half], [-half, half]])
+        assert np.all((pts >= low) & (pts < high))
+        # The bounds are the measured ones, not just bounds: samples come within 1e-3 of every edge.
+        assert np.all(pts.min(0) < low + 1e-3) and np.all(pts.max(0) > high - 1e-3)
+        hist, _, _ = np.histogram2d(pts[:, 0], pts[:, 1], bins=5, range=list(zip(low, high, strict=True)))
         assert np.abs(hist / hist.mean() - 1).max() < 0.12  # 1600 per bin, sd 40: 4.8 sd
         assert sample(rng).shape == (2,)
+        # Samples stay inside their cell (the open sides are the cell's edges).
+        assert len(np.unique(cell_of(pts))) == 1
     # The env draws from the same distributions.
-    env = PointMazeEnv()
+    env = PointMazeEnv(regions=regions)
     env.reset(seed=0)
     starts, goals = [], []
-    for _ in range(300):
+    for _ in range(2000):
         obs, _ = env.reset()
         starts.append(obs["observation"])
         goals.append(obs["desired_goal"])
-    assert np.all(np.abs(np.asarray(starts)) <= 0.5 - START_MARGIN)
-    assert np.all(np.abs(np.asarray(goals) - 9.0) <= 0.5 - GOAL_MARGIN)
-    assert np.asarray(starts).std(0).min() > 0.2 and np.asarray(goals).std(0).min() > 0.15
+    starts, goals = np.asarray(starts), np.asarray(goals)
+    for pts, (low, high) in zip((starts, goals), boxes, strict=True):
+        assert np.all((pts >= low) & (pts < high))
+        assert np.all(pts.min(0) < np.asarray(low) + 0.01) and np.all(pts.max(0) > np.asarray(high) - 0.01)
+
+
+def test_reference_regions_are_the_defaults() -> None:
+    """Goal region [8.5, 9.325]^2 (area 0.68) and start region [-0.45, 0.5]^2, from the walls of the cells."""
+    rng = np.random.default_rng(3)
+    for dyn in (PointMazeDynamics(), PointMazeEnv().dynamics):
+        starts, goals = dyn.sample_start(rng, 20_000), dyn.sample_goal(rng, 20_000)
+        for pts, low, high in ((starts, START_LOW, START_HIGH), (goals, GOAL_LOW, GOAL_HIGH)):
+            np.testing.assert_allclose(pts.min(0), low, atol=2e-3)
+            np.testing.assert_allclose(pts.max(0), high, atol=2e-3)
+            assert np.all((pts >= low) & (pts < high))
+        area = np.prod(goals.max(0) - goals.min(0))
+        assert abs(area - 0.68) < 0.01
+    from torchrl_mega.envs.pointmaze import GOAL_REGION, START_REGION, cell_region
+
+    np.testing.assert_allclose(np.asarray(START_REGION), [START_LOW, START_HIGH], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(GOAL_REGION), [GOAL_LOW, GOAL_HIGH], atol=1e-12)
+    # Margins come from the walls: a side of a cell gets the margin exactly when it is a wall.
+    for x in range(MAZE_SIZE):
+        for y in range(MAZE_SIZE):
+            low, high = cell_region((x, y), 0.1)
+            np.testing.assert_allclose(
+                low, [x - 0.5 + 0.1 * V_WALLS[x, y], y - 0.5 + 0.1 * H_WALLS[y, x]], atol=1e-12
+            )
+            np.testing.assert_allclose(
+                high, [x + 0.5 - 0.1 * V_WALLS[x + 1, y], y + 0.5 - 0.1 * H_WALLS[y + 1, x]], atol=1e-12
+            )
+    with pytest.raises(ValueError):
+        cell_region((0, 0), 0.1, "everywhere")
+
+
+def _pinned_push_offs(dyn_or_env, n: int) -> np.ndarray:
+    """Distances from the wall after pushing points straight into the outer walls (west and south of the
+    start cell, east and north of the goal cell) from 0.3 away."""
+    starts = np.array([[-0.2, 0.0], [0.0, -0.2], [9.2, 9.0], [9.0, 9.2]])
+    moves = np.array([[-0.9, 0.0], [0.0, -0.9], [0.9, 0.0], [0.0, 0.9]])
+    walls = np.array([-0.5, -0.5, 9.5, 9.5])
+    axis = np.array([0, 1, 0, 1])
+    out = []
+    for i in range(n):
+        k = i % 4
+        if isinstance(dyn_or_env, PointMazeEnv):
+            dyn_or_env.reset(options={"start": tuple(starts[k])})
+            obs, *_ = dyn_or_env.step(moves[k].astype(np.float32))
+            new = obs["observation"]
+        else:
+            new = dyn_or_env.step(starts[k : k + 1], moves[k : k + 1])[0]
+        np.testing.assert_array_equal(new[1 - axis[k]], starts[k, 1 - axis[k]])  # no move along the wall
+        out.append(abs(new[axis[k]] - walls[k]))
+    return np.asarray(out)
+
+
+def test_push_off_is_uniform_below_one_hundredth() -> None:
+    """The reference pushes a blocked point off the wall by U[0, 0.01), not by a fixed distance."""
+    for source in (PointMazeEnv(), PointMazeDynamics()):
+        if isinstance(source, PointMazeEnv):
+            source.reset(seed=0)
+        d = _pinned_push_offs(source, 4000)
+        assert np.all((d >= 0) & (d < MAX_PUSH))
+        assert len(np.unique(d)) > 3900  # varies from hit to hit
+        assert d.min() < 5e-5 and d.max() > MAX_PUSH - 5e-5
+        assert abs(d.mean() - MAX_PUSH / 2) < 3e-4  # sd of the mean 4.6e-5
+        hist, _ = np.histogram(d, bins=10, range=(0.0, MAX_PUSH))
+        assert np.abs(hist / hist.mean() - 1).max() < 0.2  # 400 per bin, sd 20: 4 sd
+    # Batched: every blocked axis gets its own draw.
+    dyn = PointMazeDynamics()
+    new = dyn.step(np.zeros((1000, 2)), np.array([-0.9, -0.9]), rng=np.random.default_rng(1))  # a corner
+    d = new + 0.5
+    assert np.all((d > 0) & (d < MAX_PUSH)) and len(np.unique(d)) == d.size
+    # The env's draws come from its seeded np_random: the same seed gives the same push-offs.
+    a, b = PointMazeEnv(), PointMazeEnv()
+    a.reset(seed=5), b.reset(seed=5)
+    np.testing.assert_array_equal(_pinned_push_offs(a, 50), _pinned_push_offs(b, 50))
+    c = PointMazeEnv()
+    c.reset(seed=6)
+    assert not np.array_equal(_pinned_push_offs(a, 50), _pinned_push_offs(c, 50))
+
+
+def test_fixed_push_back_option() -> None:
+    """push_back=1e-4 keeps the behaviour before: every blocked point ends 1e-4 off the wall."""
+    d = _pinned_push_offs(PointMazeDynamics(push_back=EPS), 40)
+    np.testing.assert_allclose(d, EPS, rtol=0, atol=1e-12)
+    env = PointMazeEnv(push_back=EPS)
+    env.reset(seed=0)
+    np.testing.assert_allclose(_pinned_push_offs(env, 40), EPS, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError):
+        PointMazeDynamics(push_back=0.0)
+    with pytest.raises(ValueError):
+        PointMazeDynamics(max_push_off=0.1)
 
 
 # --- env ---------------------------------------------------------------------------------------

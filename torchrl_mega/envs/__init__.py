@@ -31,9 +31,11 @@ from torchrl_mega.envs.goal_env import (  # noqa: E402
     make_gym_goal_env,
     make_torchrl_goal_env,
 )
+from torchrl_mega.envs.pointmaze_torchrl import BatchedPointMazeEnv  # noqa: E402
 
 __all__ = [
     "SUCCESS_KEY",
+    "BatchedPointMazeEnv",
     "GoalEnvReward",
     "SuccessInObservation",
     "UnknownEnvError",

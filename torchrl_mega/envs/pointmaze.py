@@ -2,10 +2,13 @@
 
 Cells have unit size and centres ``(0..9)^2``, so the free space is ``[-0.5, 9.5]^2``. The state and the
 goal space are both the point's ``(x, y)``. An action in ``[-0.95, 0.95]^2`` is added to the position; a
-move that would cross a wall stops at the wall (pushed back off it by a tiny distance) and keeps the
-remainder of its component parallel to the wall, i.e. it slides. The agent only learns about walls by
-bumping into them. Episodes start uniformly in cell (0, 0) and the desired goal is uniform in cell
-(9, 9); success is a distance below 0.15.
+move that would cross a wall stops at the wall (pushed back off it by a random distance in
+``[0, 0.01)``, as in the reference code) and keeps the remainder of its component parallel to the wall,
+i.e. it slides. The agent only learns about walls by bumping into them. Episodes start uniformly in
+:data:`START_REGION` ``= [-0.45, 0.5]^2`` (in cell (0, 0)) and the desired goal is uniform in
+:data:`GOAL_REGION` ``= [8.5, 9.325]^2`` (in cell (9, 9)); success is a distance below 0.15. The regions
+keep a margin from the walls of their cell only, not from its open sides (the reference's measured regions,
+see :func:`cell_region`).
 
 The module has three layers:
 
@@ -19,11 +22,13 @@ plus coverage helpers for training metrics (:func:`cell_of`, :func:`cells_reache
 
 Example:
     >>> import numpy as np
-    >>> dyn = PointMazeDynamics()
+    >>> dyn = PointMazeDynamics(push_back=1e-4)  # a fixed push-back, for a reproducible example
     >>> dyn.step(np.array([[0.0, 0.0]]), np.array([[0.9, 0.0]]))  # wall east of cell (0, 0)? no: passage
     array([[0.9, 0. ]])
     >>> dyn.step(np.array([[0.0, 0.0]]), np.array([[0.0, -0.9]]))  # the outer wall stops it
     array([[ 0.    , -0.4999]])
+    >>> GOAL_REGION
+    (array([8.5, 8.5]), array([9.325, 9.325]))
 """
 
 from __future__ import annotations
@@ -39,17 +44,21 @@ from gymnasium_robotics.core import GoalEnv
 __all__ = [
     "GOAL_CELL",
     "GOAL_MARGIN",
+    "GOAL_REGION",
     "H_WALLS",
     "LAYOUT",
+    "MAX_PUSH_OFF",
     "MAZE_SIZE",
     "PASSAGES",
     "START_CELL",
     "START_MARGIN",
+    "START_REGION",
     "SUCCESS_DISTANCE",
     "V_WALLS",
     "PointMazeDynamics",
     "PointMazeEnv",
     "cell_of",
+    "cell_region",
     "cells_reached",
     "compute_reward",
     "shortest_path_cells",
@@ -88,6 +97,7 @@ SUCCESS_DISTANCE = 0.15
 START_MARGIN = 0.05  # starts are at least this far from the walls of the start cell
 GOAL_MARGIN = 0.175  # desired goals are at least this far from the walls of the goal cell
 MAX_ACTION = 0.95
+MAX_PUSH_OFF = 0.01  # the reference pushes a blocked point off its wall by U[0, MAX_PUSH_OFF)
 LOW, HIGH = -0.5, MAZE_SIZE - 0.5
 
 
@@ -147,6 +157,46 @@ for _a, _b in sorted(PASSAGES):
     _NEIGHBOURS[_b].append(_a)
 
 
+def cell_region(
+    cell: tuple[int, int], margin: float, regions: str = "walls"
+) -> tuple[np.ndarray, np.ndarray]:
+    """The box ``[low, high)`` of a cell in which starts or goals are sampled.
+
+    Args:
+        cell: the cell ``(x, y)``.
+        margin: distance kept from the cell's sides.
+        regions: ``"walls"`` (the reference code's regions): the margin is kept only from the sides that are
+            walls, an open side is the box's edge; ``"cell"``: the margin is kept from all four sides.
+
+    Returns:
+        float64 ``low[2]``, ``high[2]``.
+
+    Example:
+        >>> cell_region(START_CELL, START_MARGIN)  # walls west and south of cell (0, 0)
+        (array([-0.45, -0.45]), array([0.5, 0.5]))
+        >>> cell_region(START_CELL, START_MARGIN, "cell")
+        (array([-0.45, -0.45]), array([0.45, 0.45]))
+    """
+    if regions not in ("walls", "cell"):
+        raise ValueError(f"regions must be 'walls' or 'cell', got {regions!r}")
+    x, y = int(cell[0]), int(cell[1])
+    if regions == "cell":
+        west = east = south = north = True
+    else:
+        west, east = bool(V_WALLS[x, y]), bool(V_WALLS[x + 1, y])
+        south, north = bool(H_WALLS[y, x]), bool(H_WALLS[y + 1, x])
+    low = np.array([x - 0.5 + margin * west, y - 0.5 + margin * south])
+    high = np.array([x + 0.5 - margin * east, y + 0.5 - margin * north])
+    return low, high
+
+
+# The reference's sampling boxes: [-0.45, 0.5]^2 and [8.5, 9.325]^2 in this layout.
+START_REGION = cell_region(START_CELL, START_MARGIN)
+GOAL_REGION = cell_region(GOAL_CELL, GOAL_MARGIN)
+for _a in (*START_REGION, *GOAL_REGION):
+    _a.setflags(write=False)
+
+
 def wall_segments() -> np.ndarray:
     """All wall segments of the maze (outer boundary included), one per cell side.
 
@@ -193,7 +243,9 @@ class PointMazeDynamics:
     (``x(t) = x0 + t dx`` until x is blocked, likewise y). So a move is resolved exactly, without an
     open-ended iteration: find each axis' crossing time, resolve the earlier crossing first (is there a
     wall where the path meets the line?), then the later one from the position the first left behind.
-    A blocked axis stops at its wall minus ``push_back``; the other axis keeps its whole remaining move.
+    A blocked axis stops at its wall minus a push-off distance (by default, as in the reference code, drawn
+    from U[0, ``max_push_off``) for every point and axis at every step; with ``push_back`` a fixed
+    distance); the other axis keeps its whole remaining move.
     A move into a corner is blocked on both axes; a move that meets two walls one after the other is
     stopped by both. (This is what a bounded iterative "hit, slide, repeat" resolution converges to after
     at most two rounds, computed in one vectorised pass.) Walls are closed segments: a path through a
@@ -201,31 +253,60 @@ class PointMazeDynamics:
     on a wall line counts as hitting it. Start cells are computed without rounding error, so a point an
     ulp away from a wall is never taken to be on its other side.
 
+    The random push-off draws two uniforms per point and step (``rng.random(pos.shape)``), whether or not a
+    wall is hit, so the random stream does not depend on the trajectory. Draws below ``10 * tol`` are raised
+    to ``10 * tol`` (probability ~1e-6 per draw): a point left exactly on a wall line would be counted in
+    the cell beyond it.
+
     Args:
-        push_back: distance a blocked point is kept off the wall it hit.
+        push_back: ``None`` (default, the reference's behaviour): a blocked point is pushed off the wall by
+            U[0, ``max_push_off``); a float: the fixed distance a blocked point is kept off the wall (this
+            package's behaviour before, with ``1e-4``).
         max_action: actions are clipped to ``[-max_action, max_action]`` per axis (must be < 1).
         tol: tolerance when deciding which wall segment a path meets on a grid line.
+        max_push_off: upper end of the random push-off.
+        regions: ``"walls"`` (default, the reference's regions :data:`START_REGION` and
+            :data:`GOAL_REGION`): starts and goals keep their margins from the walls of their cells only;
+            ``"cell"`` (the behaviour before): from every side of the cell (see :func:`cell_region`).
+        seed: seed of the generator used when :meth:`step` gets no ``rng``.
 
     Example:
         >>> dyn = PointMazeDynamics()
         >>> rng = np.random.default_rng(0)
         >>> pos = dyn.sample_start(rng, 4)
-        >>> pos = dyn.step(pos, rng.uniform(-0.95, 0.95, size=(4, 2)))
+        >>> pos = dyn.step(pos, rng.uniform(-0.95, 0.95, size=(4, 2)), rng=rng)
         >>> pos.shape
         (4, 2)
     """
 
-    def __init__(self, push_back: float = 1e-4, max_action: float = MAX_ACTION, tol: float = 1e-9) -> None:
+    def __init__(
+        self,
+        push_back: float | None = None,
+        max_action: float = MAX_ACTION,
+        tol: float = 1e-9,
+        *,
+        max_push_off: float = MAX_PUSH_OFF,
+        regions: str = "walls",
+        seed: int | None = None,
+    ) -> None:
         if not 0.0 < max_action < 1.0:
             raise ValueError("max_action must be in (0, 1): the exact resolution assumes sub-cell moves")
         if not 0.0 < tol < 1e-6:
             raise ValueError("tol must be in (0, 1e-6)")
-        if not 10 * tol <= push_back < 0.05:
+        if push_back is not None and not 10 * tol <= push_back < 0.05:
             # A point left on a wall line would be counted in the cell beyond it.
-            raise ValueError("push_back must be in [10 * tol, 0.05)")
-        self.push_back = float(push_back)
+            raise ValueError("push_back must be None or in [10 * tol, 0.05)")
+        if not 10 * tol < max_push_off < 0.05:
+            raise ValueError("max_push_off must be in (10 * tol, 0.05)")
+        self.push_back = None if push_back is None else float(push_back)
+        self.max_push_off = float(max_push_off)
+        self.min_push_off = 10.0 * float(tol)
         self.max_action = float(max_action)
         self.tol = float(tol)
+        self.regions = regions
+        self.start_region = cell_region(START_CELL, START_MARGIN, regions)
+        self.goal_region = cell_region(GOAL_CELL, GOAL_MARGIN, regions)
+        self.rng = np.random.default_rng(seed)
         n = MAZE_SIZE
         # Flat tables indexed by line * n + cell for a single np.take per check.
         self._v = np.ascontiguousarray(V_WALLS.reshape(-1))
@@ -257,12 +338,23 @@ class PointMazeDynamics:
             blocked |= near & (side_a | side_b)
         return blocked
 
-    def step(self, pos: np.ndarray, action: np.ndarray) -> np.ndarray:
+    @property
+    def max_push(self) -> float:
+        """The largest distance a blocked point can be put off its wall."""
+        return self.max_push_off if self.push_back is None else self.push_back
+
+    def push_offs(self, rng: np.random.Generator | None, shape: tuple[int, ...]) -> np.ndarray:
+        """Random push-off distances ``[*shape]`` in ``[10 * tol, max_push_off)`` (two per point and step)."""
+        u = (self.rng if rng is None else rng).random(shape) * self.max_push_off
+        return np.maximum(u, self.min_push_off, out=u)
+
+    def step(self, pos: np.ndarray, action: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Move every point by its (clipped) action, stopping at and sliding along walls.
 
         Args:
             pos: positions ``[..., 2]`` inside the free space ``[-0.5, 9.5]^2``.
             action: moves ``[..., 2]`` (broadcast against ``pos``); clipped to ``max_action``.
+            rng: generator of the random push-off (``self.rng`` when None; unused with ``push_back``).
 
         Returns:
             New float64 positions ``[..., 2]`` (a new array; the inputs are not modified).
@@ -273,7 +365,12 @@ class PointMazeDynamics:
         # Contiguous per-axis copies: the ~70 element-wise ops below run faster than on strided views.
         x0, y0 = np.ascontiguousarray(pos[..., 0]), np.ascontiguousarray(pos[..., 1])
         dx, dy = np.ascontiguousarray(act[..., 0]), np.ascontiguousarray(act[..., 1])
-        n, eps = self._n, self.push_back
+        n = self._n
+        if self.push_back is None:
+            push = self.push_offs(rng, pos.shape)
+            ex, ey = push[..., 0], push[..., 1]
+        else:
+            ex = ey = self.push_back
 
         # Start cell and, per axis, the only grid line the move can reach: index k is the line k - 0.5.
         cx = np.clip(_exact_round(x0), 0, n - 1)
@@ -308,19 +405,28 @@ class PointMazeDynamics:
         block_y = (y_first & by_free) | (x_first & ((bx_free & by_stay) | (~bx_free & by_free)))
 
         out = np.empty(pos.shape, dtype=np.float64)
-        out[..., 0] = _select(block_x, lx - sx * eps, x1)
-        out[..., 1] = _select(block_y, ly - sy * eps, y1)
+        out[..., 0] = _select(block_x, lx - sx * ex, x1)
+        out[..., 1] = _select(block_y, ly - sy * ey, y1)
         return out
 
-    def step_xy(self, x0: float, y0: float, dx: float, dy: float) -> tuple[float, float]:
-        """One point, in plain Python floats: the same arithmetic as :meth:`step` (bit-identical results),
-        about 10x faster than :meth:`step` on a single point. Used by :class:`PointMazeEnv`.
+    def step_xy(
+        self, x0: float, y0: float, dx: float, dy: float, rng: np.random.Generator | None = None
+    ) -> tuple[float, float]:
+        """One point, in plain Python floats: the same arithmetic as :meth:`step` (bit-identical results,
+        the same random draws from ``rng``), about 10x faster than :meth:`step` on a single point. Used by
+        :class:`PointMazeEnv`.
 
         Example:
-            >>> PointMazeDynamics().step_xy(0.0, 0.0, 0.0, -0.9)
+            >>> PointMazeDynamics(push_back=1e-4).step_xy(0.0, 0.0, 0.0, -0.9)
             (0.0, -0.4999)
         """
-        m, n, eps, tol = self.max_action, self._n, self.push_back, self.tol
+        m, n, tol = self.max_action, self._n, self.tol
+        if self.push_back is None:  # drawn before any early return, as in step; push_offs' arithmetic
+            u0, u1 = (self.rng if rng is None else rng).random((2,)).tolist()
+            ex = max(u0 * self.max_push_off, self.min_push_off)
+            ey = max(u1 * self.max_push_off, self.min_push_off)
+        else:
+            ex = ey = self.push_back
         dx = min(max(dx, -m), m)
         dy = min(max(dy, -m), m)
         cx = math.floor(x0 + 0.5)
@@ -362,20 +468,19 @@ class PointMazeDynamics:
                 block_x = hit_x and self._v_list[kx * n + cy]
             else:
                 block_x = hit_x and blocked(self._v_list, self._h_list, kx, y0 + tx * dy)
-        x = (lx - eps if dx > 0 else lx + eps) if block_x else x1
-        y = (ly - eps if dy > 0 else ly + eps) if block_y else y1
+        x = (lx - ex if dx > 0 else lx + ex) if block_x else x1
+        y = (ly - ey if dy > 0 else ly + ey) if block_y else y1
         return x, y
 
     @staticmethod
-    def _sample_cell(
-        rng: np.random.Generator, cell: tuple[int, int], margin: float, n: int | None
+    def _sample_box(
+        rng: np.random.Generator, region: tuple[np.ndarray, np.ndarray], n: int | None
     ) -> np.ndarray:
-        half = 0.5 - margin
         size = (2,) if n is None else (n, 2)
-        return np.asarray(cell, dtype=np.float64) + rng.uniform(-half, half, size=size)
+        return rng.uniform(region[0], region[1], size=size)
 
     def sample_start(self, rng: np.random.Generator, n: int | None = None) -> np.ndarray:
-        """Uniform start positions in the start cell, ``START_MARGIN`` from its walls.
+        """Uniform start positions in ``self.start_region`` (the start cell, ``START_MARGIN`` from its walls).
 
         Args:
             rng: NumPy generator.
@@ -384,10 +489,10 @@ class PointMazeDynamics:
         Returns:
             float64 array ``[2]`` or ``[n, 2]``.
         """
-        return self._sample_cell(rng, START_CELL, START_MARGIN, n)
+        return self._sample_box(rng, self.start_region, n)
 
     def sample_goal(self, rng: np.random.Generator, n: int | None = None) -> np.ndarray:
-        """Uniform desired goals in the goal cell, ``GOAL_MARGIN`` from its walls.
+        """Uniform desired goals in ``self.goal_region`` (the goal cell, ``GOAL_MARGIN`` from its walls).
 
         Args:
             rng: NumPy generator.
@@ -396,7 +501,7 @@ class PointMazeDynamics:
         Returns:
             float64 array ``[2]`` or ``[n, 2]``.
         """
-        return self._sample_cell(rng, GOAL_CELL, GOAL_MARGIN, n)
+        return self._sample_box(rng, self.goal_region, n)
 
 
 def _is_torch(x: Any) -> bool:
@@ -522,9 +627,14 @@ class PointMazeEnv(GoalEnv):
     Args:
         render_mode: ``None`` or ``"rgb_array"`` (a numpy drawing of maze, point and goal).
         distance_threshold: success radius.
-        push_back: distance a blocked move is kept off the wall.
+        push_back: ``None`` (default, the reference's behaviour): a blocked move is pushed off the wall by
+            U[0, 0.01), drawn from the env's seeded ``np_random``; a float: a fixed distance it is kept off
+            the wall (the behaviour before, with ``1e-4``).
         terminate_on_success: end the episode on success (the paper's training episodes never do).
         cell_px: pixels per maze cell in renders.
+        regions: ``"walls"`` (default, the reference's): starts uniform in ``[-0.45, 0.5]^2`` and goals in
+            ``[8.5, 9.325]^2``, margins kept from walls only; ``"cell"`` (the behaviour before): margins from
+            every side of the cell, ``[-0.45, 0.45]^2`` and ``[8.675, 9.325]^2``.
 
     ``reset(options=...)`` accepts ``{"start": (x, y), "goal": (x, y)}`` (each optional) to place the point
     or the desired goal instead of sampling them.
@@ -545,9 +655,10 @@ class PointMazeEnv(GoalEnv):
         self,
         render_mode: str | None = None,
         distance_threshold: float = SUCCESS_DISTANCE,
-        push_back: float = 1e-4,
+        push_back: float | None = None,
         terminate_on_success: bool = False,
         cell_px: int = 24,
+        regions: str = "walls",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
@@ -555,7 +666,7 @@ class PointMazeEnv(GoalEnv):
         self.distance_threshold = float(distance_threshold)
         self.terminate_on_success = bool(terminate_on_success)
         self.cell_px = int(cell_px)
-        self.dynamics = PointMazeDynamics(push_back=push_back)
+        self.dynamics = PointMazeDynamics(push_back=push_back, regions=regions)
         box = gym.spaces.Box(LOW, HIGH, shape=(2,), dtype=np.float64)
         self.observation_space = gym.spaces.Dict(
             {"observation": box, "achieved_goal": box, "desired_goal": box}
@@ -598,7 +709,8 @@ class PointMazeEnv(GoalEnv):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Sample a start in cell (0, 0) and a desired goal in cell (9, 9) (or take them from options)."""
+        """Sample a start in the start region and a desired goal in the goal region (or take them from
+        options)."""
         super().reset(seed=seed)
         options = options or {}
         # Draw both every time so the sequence of random numbers does not depend on the options.
@@ -615,7 +727,7 @@ class PointMazeEnv(GoalEnv):
         dx, dy = np.asarray(action, dtype=np.float64).reshape(2).tolist()
         if not (math.isfinite(dx) and math.isfinite(dy)):
             raise ValueError(f"action must be finite, got {action!r}")
-        x, y = self.dynamics.step_xy(float(self._pos[0]), float(self._pos[1]), dx, dy)
+        x, y = self.dynamics.step_xy(float(self._pos[0]), float(self._pos[1]), dx, dy, self.np_random)
         self._pos = np.array([x, y], dtype=np.float64)
         obs = self._get_obs()
         reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"]))
@@ -649,9 +761,10 @@ class PointMazeEnv(GoalEnv):
         s, pad, n = self.cell_px, self._pad, MAZE_SIZE
         size = n * s + 2 * pad
         img = np.full((size, size, 3), 245, dtype=np.uint8)
-        row, col = self._to_px(np.asarray(GOAL_CELL, dtype=np.float64))
-        half = (0.5 - GOAL_MARGIN) * s  # the desired goal region
-        img[int(row - half) : int(row + half), int(col - half) : int(col + half)] = (255, 225, 225)
+        low, high = self.dynamics.goal_region  # shade the desired-goal region (y grows upwards)
+        r0, c0 = self._to_px(np.array([low[0], high[1]]))  # top left corner
+        r1, c1 = self._to_px(np.array([high[0], low[1]]))
+        img[int(r0) : int(r1), int(c0) : int(c1)] = (255, 225, 225)
         for a, b in wall_segments():
             (r0, c0), (r1, c1) = self._to_px(a), self._to_px(b)
             rlo, rhi = int(round(min(r0, r1))) - pad, int(round(max(r0, r1))) + pad

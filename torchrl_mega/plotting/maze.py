@@ -21,15 +21,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from torchrl_mega.envs.pointmaze import (
-    GOAL_CELL,
-    GOAL_MARGIN,
-    HIGH,
-    LOW,
-    START_CELL,
-    START_MARGIN,
-    wall_segments,
-)
+from torchrl_mega.envs.pointmaze import GOAL_REGION, HIGH, LOW, START_REGION, wall_segments
 
 __all__ = ["plot_pointmaze"]
 
@@ -80,7 +72,8 @@ def plot_pointmaze(
         trajectory_alpha: polyline alpha.
         wall_color: wall colour.
         wall_width: wall line width (points).
-        show_regions: shade the start region (green) and the desired-goal region (red).
+        show_regions: shade the start region (green) and the desired-goal region (red), the reference's
+            (``START_REGION``, ``GOAL_REGION``: the env's defaults).
         colorbar: add a colour bar for ``values``.
         figsize: size of the new figure when ``ax`` is None.
         **kwargs: passed on to ``ax.scatter`` for the points.
@@ -99,16 +92,9 @@ def plot_pointmaze(
         ax = Figure(figsize=figsize).add_subplot()
 
     if show_regions:
-        for cell, margin, colour in (
-            (START_CELL, START_MARGIN, "tab:green"),
-            (GOAL_CELL, GOAL_MARGIN, "red"),
-        ):
-            half = 0.5 - margin
-            ax.add_patch(
-                Rectangle(
-                    (cell[0] - half, cell[1] - half), 2 * half, 2 * half, color=colour, alpha=0.15, lw=0
-                )
-            )
+        for (low, high), colour in ((START_REGION, "tab:green"), (GOAL_REGION, "red")):
+            width, height = high - low
+            ax.add_patch(Rectangle(tuple(low), width, height, color=colour, alpha=0.15, lw=0))
 
     ax.add_collection(
         LineCollection(

@@ -49,9 +49,28 @@ def _env_factory(cfg: DictConfig) -> Callable[[], EnvBase]:
     return make
 
 
-def make_env(cfg: DictConfig, num_envs: int) -> EnvBase:
+def make_env(cfg: DictConfig, num_envs: int, device: str = "cpu") -> EnvBase:
     """``num_envs`` copies of the goal env in a :class:`~torchrl.envs.SerialEnv` (on 2 cores SerialEnv beats
-    ParallelEnv; set ``train.parallel=true`` for ParallelEnv on bigger machines)."""
+    ParallelEnv; set ``train.parallel=true`` for ParallelEnv on bigger machines), or, with ``env.batched``
+    (PointMaze's default), one native batched env on ``device`` (:class:`BatchedPointMazeEnv`: same specs,
+    one vectorised torch step for all envs; ``train.parallel`` does not apply to it)."""
+    if cfg.env.get("batched", False):
+        from torchrl_mega.envs.pointmaze_torchrl import BatchedPointMazeEnv
+
+        if cfg.env.id != "torchrl_mega/PointMaze-v0":
+            raise ConfigError(
+                f"env.batched=true: only torchrl_mega/PointMaze-v0 has a batched env, not {cfg.env.id!r}"
+            )
+        kwargs = _env_kwargs(cfg)
+        unknown = sorted(set(kwargs) - set(BatchedPointMazeEnv.KWARGS))
+        if unknown:
+            raise ConfigError(
+                f"env.kwargs {unknown} are not options of the batched PointMaze "
+                f"({', '.join(BatchedPointMazeEnv.KWARGS)}); set env.batched=false for the gymnasium env"
+            )
+        return BatchedPointMazeEnv(
+            num_envs, device=device, max_episode_steps=int(cfg.env.max_episode_steps), **kwargs
+        )
     make = _env_factory(cfg)
     if cfg.train.get("parallel", False):
         from torchrl.envs import ParallelEnv
@@ -104,10 +123,12 @@ def _check_replay_keys(cfg: DictConfig, env: EnvBase) -> None:
 
 
 def make_eval_env(cfg: DictConfig) -> EnvBase:
-    """Evaluation envs: the plain goal env, whose policy input is the env's desired goal."""
-    env = make_env(cfg, cfg.train.eval_envs)
+    """Evaluation envs: the plain goal env, whose policy input is the env's desired goal (a batched env is
+    made on ``cfg.device`` itself, where the actor is)."""
+    batched = bool(cfg.env.get("batched", False))
+    env = make_env(cfg, cfg.train.eval_envs, device=str(cfg.device) if batched else "cpu")
     env.set_seed(int(cfg.seed) + 10_000)
-    if str(cfg.device) != "cpu":  # the actor lives on the device; the simulator on the host
+    if str(cfg.device) != "cpu" and not batched:  # the actor lives on the device; the simulator on the host
         env = TransformedEnv(env, DeviceCastTransform(cfg.device))
     return env
 
