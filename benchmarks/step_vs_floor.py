@@ -1,0 +1,237 @@
+"""How close is a training step to the cost of its optimisation step? The floor, our update, train.py's step.
+
+    python benchmarks/step_vs_floor.py [--device cpu|cuda] [--steps 15000] [--threads 1] \
+        [--setting issue|paper_pointmaze|paper_fetch_stack2] [--cpu-preset]
+
+In one process, at one setting (default ``issue``: PointMaze, MEGA with KDE refits every optimisation step,
+2 x 256 networks, batch 512, 1 env, one optimisation step per env step):
+
+- (a) the floor: a bare eager PyTorch DDPG update of the same networks (LayerNorm/GELU MLPs, the
+  clip-normalise-clip input, clipped targets, action l2, one backward for both losses with the critic frozen
+  in the actor's, gradient value clipping, fused Adam where the device has it, Polyak every 40 steps), no
+  TorchRL and no tensordict in it;
+- (b) ``GoalConditionedAgent.update`` alone on a batch of the same size;
+- (c) ``train.py``'s milliseconds per env step at the same settings (``benchmarks/step_breakdown.py``'s
+  measurement: the buffer is filled to 2,500 transitions, then ``--steps`` env steps are timed), with each
+  phase's share of the step;
+
+and prints the ratios ``c / a`` and ``b / a``. ``--cpu-preset`` adds the breakdown of ``cpu_pointmaze``
+(128 x 2, batch 256, 4 envs, optimise every 2) and the share of everything but the optimisation step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from step_breakdown import PHASES, run_breakdown  # noqa: E402
+
+from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, make_actor_critic  # noqa: E402
+
+# name -> (train.py overrides, obs, goal, action dims, max action, hidden, batch, gamma)
+SETTINGS: dict[str, tuple[list[str], int, int, int, float, tuple[int, ...], int, float]] = {
+    "issue": (
+        [
+            "+experiment=paper_pointmaze",
+            "selector=mega",
+            "agent.hidden=[256,256]",
+            "train.batch_size=512",
+            "train.num_envs=1",
+            "train.optimize_every=1",
+        ],
+        2,
+        2,
+        2,
+        0.95,
+        (256, 256),
+        512,
+        0.98,
+    ),
+    "paper_pointmaze": (
+        ["+experiment=paper_pointmaze", "selector=mega"],
+        2,
+        2,
+        2,
+        0.95,
+        (512,) * 3,
+        2000,
+        0.98,
+    ),
+    "paper_fetch_stack2": (
+        ["+experiment=paper_fetch_stack2", "selector=omega"],
+        40,
+        6,
+        4,
+        1.0,
+        (512,) * 3,
+        2000,
+        0.98,
+    ),
+}
+
+
+class BareDDPG:
+    """The floor: the paper's DDPG update written directly in PyTorch, for speed."""
+
+    def __init__(
+        self, obs: int, goal: int, act: int, max_action: float, hidden, gamma: float, device
+    ) -> None:
+        def mlp(i: int, o: int) -> nn.Sequential:
+            layers: list[nn.Module] = []
+            for h in hidden:
+                layers += [nn.Linear(i, h), nn.LayerNorm(h), nn.GELU()]
+                i = h
+            return nn.Sequential(*layers, nn.Linear(i, o)).to(device)
+
+        self.actor, self.critic = mlp(obs + goal, act), mlp(obs + goal + act, 1)
+        self.target_actor, self.target_critic = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
+        for p in [*self.target_actor.parameters(), *self.target_critic.parameters()]:
+            p.requires_grad_(False)
+        self.mean = torch.zeros(obs + goal, device=device)
+        self.std = torch.ones(obs + goal, device=device)
+        self.max_action, self.gamma = max_action, gamma
+        fused = {"fused": True} if torch.device(device).type in ("cpu", "cuda") else {}
+        self.actor_params, self.critic_params = list(self.actor.parameters()), list(self.critic.parameters())
+        self.actor_optim = torch.optim.Adam(self.actor_params, lr=1e-3, **fused)
+        self.critic_optim = torch.optim.Adam(self.critic_params, lr=1e-3, **fused)
+        self.steps = 0
+
+    def _x(self, o, g):
+        return ((torch.cat([o, g], -1).clamp(-200, 200) - self.mean) / self.std).clamp(-5, 5)
+
+    def _pi(self, net, o, g):
+        return self.max_action * torch.tanh(net(self._x(o, g)))
+
+    def _q(self, net, o, g, a):
+        return net(torch.cat([self._x(o, g), a / self.max_action], -1))
+
+    def update(self, o, g, a, r, o2, g2, terminated) -> torch.Tensor:
+        with torch.no_grad():
+            next_q = self._q(self.target_critic, o2, g2, self._pi(self.target_actor, o2, g2))
+            target = (r + self.gamma * (~terminated) * next_q).clamp(-1.0 / (1.0 - self.gamma), 0.0)
+        critic_loss = (self._q(self.critic, o, g, a) - target).pow(2).mean()
+        action = self._pi(self.actor, o, g)
+        for p in self.critic_params:  # the actor's loss sends no gradient into the critic
+            p.requires_grad_(False)
+        actor_loss = (
+            -self._q(self.critic, o, g, action).mean() + 0.1 * (action / self.max_action).pow(2).mean()
+        )
+        for p in self.critic_params:
+            p.requires_grad_(True)
+        self.actor_optim.zero_grad(set_to_none=True)
+        self.critic_optim.zero_grad(set_to_none=True)
+        (critic_loss + actor_loss).backward()
+        grads = [p.grad for p in (*self.critic_params, *self.actor_params)]
+        torch._foreach_clamp_min_(grads, -5.0)
+        torch._foreach_clamp_max_(grads, 5.0)
+        self.critic_optim.step()
+        self.actor_optim.step()
+        self.steps += 1
+        if self.steps % 40 == 0:
+            with torch.no_grad():
+                torch._foreach_lerp_(list(self.target_critic.parameters()), self.critic_params, 0.05)
+                torch._foreach_lerp_(list(self.target_actor.parameters()), self.actor_params, 0.05)
+        return critic_loss.detach()
+
+
+def median_ms(fn: Callable[[], object], repeats: int, device: str, warmup: int = 10) -> float:
+    def sync() -> None:
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        sync()
+        start = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times) * 1e3
+
+
+def measure_updates(setting: str, device: str, repeats: int) -> tuple[float, float]:
+    """``(floor ms, our update ms)`` on the same random batch."""
+    _, obs, goal, act, max_action, hidden, batch, gamma = SETTINGS[setting]
+
+    def t(*shape):
+        return torch.randn(*shape, device=device)
+
+    o, g, a, o2, g2 = t(batch, obs), t(batch, goal), t(batch, act).clamp(-1, 1), t(batch, obs), t(batch, goal)
+    r = -torch.ones(batch, 1, device=device)
+    done = torch.zeros(batch, 1, dtype=torch.bool, device=device)
+    bare = BareDDPG(obs, goal, act, max_action, hidden, gamma, device)
+    floor = median_ms(lambda: bare.update(o, g, a, r, o2, g2, done), repeats, device)
+    actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
+    loss = GoalDDPGLoss(actor, critic, gamma=gamma, max_action=max_action)
+    agent = GoalConditionedAgent(actor, critic, normalizer, loss).to(device)
+    td = TensorDict(
+        {
+            "observation": o,
+            "desired_goal": g,
+            "action": a,
+            "next": {"observation": o2, "desired_goal": g2, "reward": r, "done": done, "terminated": done},
+        },
+        [batch],
+        device=device,
+    )
+    ours = median_ms(lambda: agent.update(td), repeats, device)
+    return floor, ours
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--setting", choices=sorted(SETTINGS), default="issue")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--steps", type=int, default=15_000, help="train.py env steps measured for (c)")
+    parser.add_argument("--repeats", type=int, default=200, help="timed updates for (a) and (b)")
+    parser.add_argument("--cpu-preset", action="store_true", help="also break down cpu_pointmaze")
+    parser.add_argument("--timeout", type=float, default=None, help="seconds for each train.py run")
+    args = parser.parse_args()
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        sys.exit("error: no CUDA device is visible: run this on a GPU machine (or pass --device cpu)")
+    torch.set_num_threads(args.threads)
+    floor, ours = measure_updates(args.setting, args.device, args.repeats)
+    overrides = SETTINGS[args.setting][0]
+    preset = overrides[0].split("=", 1)[1]
+    step = run_breakdown(
+        preset,
+        args.steps,
+        device=args.device,
+        threads=args.threads,
+        overrides=overrides[1:],
+        interval=max(500, args.steps // 10),
+        timeout=args.timeout,
+    )
+    print(
+        f"setting {args.setting} on {args.device}, {args.threads} torch thread(s), torch {torch.__version__}"
+    )
+    print("| | ms | ratio to (a) |\n|---|---|---|")
+    print(f"| (a) floor: bare PyTorch update | {floor:.2f} | 1.00 |")
+    print(f"| (b) GoalConditionedAgent.update | {ours:.2f} | {ours / floor:.2f} |")
+    print(f"| (c) train.py per env step | {step['ms_per_step']:.2f} | {step['ms_per_step'] / floor:.2f} |")
+    print("\n(c)'s phases: " + ", ".join(f"{p} {100 * step[p]:.1f}%" for p in PHASES))
+    if args.cpu_preset:
+        cpu = run_breakdown("cpu_pointmaze", args.steps, threads=args.threads, timeout=args.timeout)
+        print(
+            f"\ncpu_pointmaze: {cpu['ms_per_step']:.2f} ms per env step; everything but the optimisation "
+            f"step {100 * (1 - cpu['optimisation']):.1f}% ("
+            + ", ".join(f"{p} {100 * cpu[p]:.1f}%" for p in PHASES)
+            + ")"
+        )
+
+
+if __name__ == "__main__":
+    main()
