@@ -10,6 +10,9 @@ import torch
 from torchrl.envs import DoubleToFloat, EnvBase, GymWrapper, TransformedEnv
 
 SUCCESS_KEY = "is_success"
+# where gymnasium envs report success in ``info``: Fetch and ours say "is_success", gymnasium-robotics' mazes
+# "success"
+INFO_SUCCESS_KEYS = ("is_success", "success")
 
 
 class UnknownEnvError(ValueError):
@@ -17,27 +20,39 @@ class UnknownEnvError(ValueError):
 
 
 class SuccessInObservation(gym.ObservationWrapper):
-    """Copies ``info["is_success"]`` into the Dict observation as ``"is_success"`` (shape ``(1,)``).
+    """Copies the env's success flag from ``info`` into the Dict observation as ``"is_success"`` (``(1,)``).
 
     TorchRL's info readers are fragile with goal envs (no ``is_success`` at reset); an observation entry has a
     proper spec, is carried through batched envs and collectors, and is read by evaluation.
+
+    Args:
+        env: a gymnasium goal env.
+        info_keys: the ``info`` entries that may hold the flag, first found wins. Defaults to
+            ``("is_success", "success")`` (Fetch and this package's envs; gymnasium-robotics' mazes).
     """
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, info_keys: tuple[str, ...] = INFO_SUCCESS_KEYS):
         super().__init__(env)
         spaces = dict(env.observation_space.spaces)
         spaces[SUCCESS_KEY] = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
+        self.info_keys = tuple(info_keys)
         self._success = 0.0
+
+    def _read(self, info: dict) -> float:
+        for key in self.info_keys:
+            if key in info:
+                return float(info[key])
+        return 0.0
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self._success = float(info.get(SUCCESS_KEY, 0.0))
+        self._success = self._read(info)
         return self.observation(obs), info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self._success = float(info.get(SUCCESS_KEY, 0.0))
+        self._success = self._read(info)
         return self.observation(obs), reward, terminated, truncated, info
 
     def observation(self, observation: dict) -> dict:
@@ -81,34 +96,79 @@ def make_torchrl_goal_env(env_id: str, *, device: str | torch.device = "cpu", **
 
 
 class GoalEnvReward:
-    """A torch reward function ``(achieved_goal, goal) -> reward [..., 1]`` from the env's ``compute_reward``.
+    """A torch reward function ``(achieved_goal, goal) -> reward [..., 1]`` from the env's ``compute_reward``,
+    in the -1 / 0 convention (0: achieved) that Bellman clipping, relabeling and goal selection expect.
 
-    The env's vectorised ``compute_reward(achieved, desired, info)`` (NumPy) is the ground truth; a GPU run
-    pays one host round trip per call. Pass ``torch_fn`` to use a pure torch reward instead.
+    The env's vectorised ``compute_reward(achieved, desired, info)`` is the ground truth. Where it also takes
+    torch tensors (this package's mazes) it is called on them directly, on their device; otherwise (NumPy
+    envs such as Fetch) each call makes one host round trip.
+
+    The convention is read off the env itself: the reward of a goal against itself (achieved) and against a
+    far one (not achieved). -1 / 0 (Fetch, this package's envs) needs no offset; 0 / 1 (gymnasium-robotics'
+    mazes) gets ``offset = -1``. Any other pair, or an explicit ``offset`` that does not give -1 / 0, is a
+    one-line error naming ``offset`` (a wrong convention would otherwise call every step "reached").
 
     Args:
         env_id: the gymnasium id (the env is made once, unwrapped, and kept for its reward).
-        offset: added to the env's reward, e.g. -1 for envs whose sparse reward is 0 / 1 (gymnasium-robotics'
-            mazes), so that every reward is -1 / 0 as the Bellman clipping and relabeling expect.
+        offset: added to the env's reward; ``None`` (default) works it out as above.
         gym_kwargs: passed to ``gymnasium.make``.
 
     Example:
         >>> import torch
         >>> reward = GoalEnvReward("FetchReach-v4")
         >>> reward(torch.zeros(2, 3), torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])).flatten().tolist()
-        [-0.0, -1.0]
+        [0.0, -1.0]
+        >>> GoalEnvReward("PointMaze_UMaze-v3").offset  # gymnasium-robotics' 0 / 1 reward
+        -1.0
     """
 
-    def __init__(self, env_id: str, *, offset: float = 0.0, **gym_kwargs: Any) -> None:
+    def __init__(self, env_id: str, *, offset: float | None = None, **gym_kwargs: Any) -> None:
         self.env_id = env_id
-        self.offset = float(offset)
         self.gym_kwargs = gym_kwargs
         self._env = make_gym_goal_env(env_id, **gym_kwargs).unwrapped
+        goal = np.asarray(self._env.reset(seed=0)[0]["desired_goal"], dtype=np.float64).reshape(1, -1)
+        far = goal + 1e3
+        achieved, missed = (
+            float(np.asarray(self._env.compute_reward(goal, g, None)).reshape(-1)[0]) for g in (goal, far)
+        )
+        if offset is None:
+            if (achieved, missed) == (0.0, -1.0):
+                offset = 0.0
+            elif (achieved, missed) == (1.0, 0.0):
+                offset = -1.0
+            else:
+                raise ValueError(
+                    f"{env_id}: compute_reward gives {achieved} for an achieved goal and {missed} for a "
+                    "missed one; pass offset= so that they become 0 and -1"
+                )
+        self.offset = float(offset)
+        if (achieved + self.offset, missed + self.offset) != (0.0, -1.0):
+            raise ValueError(
+                f"{env_id}: with offset={self.offset} an achieved goal's reward is {achieved + self.offset} "
+                f"and a missed one's {missed + self.offset}, not 0 and -1: pass offset={-achieved} (or leave "
+                "it out)"
+            )
+        self._torch = self._takes_torch(goal)
+
+    def _takes_torch(self, goal: np.ndarray) -> bool:
+        """Whether ``compute_reward`` works on torch tensors and returns one (then no host round trip)."""
+        t = torch.as_tensor(goal, dtype=torch.float32)
+        try:
+            out = self._env.compute_reward(t, t + 1e3, None)
+        except Exception:  # a NumPy-only reward: any failure just means the NumPy path
+            return False
+        return isinstance(out, torch.Tensor)
 
     def __call__(self, achieved_goal: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        shape = achieved_goal.shape[:-1]
+        if self._torch:
+            ag = achieved_goal.detach().reshape(-1, achieved_goal.shape[-1])
+            reward = self._env.compute_reward(
+                ag, goal.detach().reshape(-1, goal.shape[-1]).to(ag.device), None
+            )
+            return (reward.to(torch.float32) + self.offset).reshape(*shape, 1).to(goal.device)
         ag = achieved_goal.detach().cpu().double().numpy()
         g = goal.detach().cpu().double().numpy()
-        shape = ag.shape[:-1]
         reward = self._env.compute_reward(ag.reshape(-1, ag.shape[-1]), g.reshape(-1, g.shape[-1]), None)
         out = torch.as_tensor(np.asarray(reward, dtype=np.float32) + self.offset).reshape(*shape, 1)
         return out.to(goal.device)

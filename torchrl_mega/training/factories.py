@@ -37,7 +37,7 @@ def _env_kwargs(cfg: DictConfig) -> dict[str, Any]:
 
 def make_reward_fn(cfg: DictConfig) -> GoalEnvReward:
     """The env's vectorised ``compute_reward`` as a torch function."""
-    return GoalEnvReward(cfg.env.id, offset=cfg.env.get("reward_offset", 0.0), **_env_kwargs(cfg))
+    return GoalEnvReward(cfg.env.id, offset=cfg.env.get("reward_offset"), **_env_kwargs(cfg))
 
 
 def _env_factory(cfg: DictConfig) -> Callable[[], EnvBase]:
