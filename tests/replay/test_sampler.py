@@ -156,3 +156,15 @@ def test_env_compute_reward_is_used_through_goal_env_reward():
     env = reward._env
     expected = env.compute_reward(ag.numpy(), g.numpy(), None)
     assert np.array_equal(reward(ag, g).squeeze(-1).numpy(), expected.astype(np.float32))
+
+
+def test_dumps_and_loads_keep_future_only(tmp_path):
+    from torchrl_mega.envs import GoalEnvReward
+    from torchrl_mega.replay import RFAABSampler
+
+    reward = GoalEnvReward("torchrl_mega/PointMaze-v0")
+    sampler = RFAABSampler("rfaab_1_4_3_1_1", reward, future_only=True)
+    sampler.dumps(tmp_path / "s")
+    fresh = RFAABSampler("rfaab_1_4_3_1_1", reward)
+    fresh.loads(tmp_path / "s")
+    assert fresh.future_only

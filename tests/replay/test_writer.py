@@ -1,5 +1,6 @@
 """RFAABWriter: episode bookkeeping across collector batches and parallel envs."""
 
+import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
@@ -76,16 +77,39 @@ def test_state_dict_and_dumps_keep_unfinished_episodes(tmp_path):
     pending = rb.writer.pending_transitions
     assert pending == 1 + 2
     rb.dumps(tmp_path / "rb")
-    rb2 = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+    # continue_pending=True: the restored pending steps join the next batch's steps in one episode
+    rb2 = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter(continue_pending=True))
     rb2.loads(tmp_path / "rb")
     assert len(rb2) == len(rb) and rb2.writer.pending_transitions == pending
     assert rb2.writer.episodes_written == rb.writer.episodes_written
-    # the restored pending steps join the next batch's steps in one episode
     rb2.extend(_toy_batch(2, 5, [4, 3], start=5))
     rb.extend(_toy_batch(2, 5, [4, 3], start=5))
     assert torch.equal(rb2[:]["x"], rb[:]["x"])
     written = rb2.writer.end_pending_episodes()
     assert written.numel() > 0 and rb2.writer.pending_transitions == 0
+
+
+def test_loaded_unfinished_episodes_end_before_new_writes_by_default(tmp_path):
+    # The envs restart after a resume: their half-finished episodes must not be stitched to the new ones.
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+    rb.extend(_toy_batch(2, 5, [4, 3]))
+    rb.dumps(tmp_path / "rb")
+    episodes = rb.writer.episodes_written
+    for load in ("loads", "load_state_dict"):
+        fresh = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+        if load == "loads":
+            fresh.loads(tmp_path / "rb")
+        else:
+            fresh.load_state_dict(rb.state_dict())
+        batch = _toy_batch(2, 5, [4, 3], start=5)
+        fresh.extend(batch)
+        data = fresh[:]
+        # the 1 + 2 pending steps were written as two episodes of their own (ending where they stopped)
+        assert fresh.writer.episodes_written == episodes + 2 + int(batch["next", "done"].sum())
+        x = data["x"].flatten()
+        for old_step in x[x < 5].tolist():  # every old step's episode holds only old steps
+            episode = data["episode"][x == old_step][0]
+            assert bool((x[data["episode"].flatten() == episode] < 5).all())
 
 
 def test_extend_returns_slots_of_incoming_rows():
@@ -111,3 +135,54 @@ def test_keys_limit_what_is_stored_and_keep_the_bookkeeping():
     everything = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
     everything.extend(batch)
     assert {"noise", ("next", "noise")} <= set(everything[:].keys(True, True))
+
+
+def test_writes_are_marked_for_torchrl_samplers():
+    # TorchRL's writer contract: mark_update on written slots (a PrioritizedSampler gives them its default
+    # priority instead of 0, which would fail with "non-positive p_sum"), a write count.
+    from torchrl.data import PrioritizedSampler, RandomSampler, SliceSampler
+
+    samplers = {
+        "prioritized": PrioritizedSampler(100, alpha=0.7, beta=0.9),
+        "slice": SliceSampler(slice_len=2, end_key=("next", "done")),
+        "random": RandomSampler(),
+    }
+    for name, sampler in samplers.items():
+        rb = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(100), writer=RFAABWriter(), sampler=sampler, batch_size=8
+        )
+        rb.extend(_toy_batch(2, 6, [3, 3]))
+        assert rb.writer._write_count == len(rb) == 12
+        batch = rb.sample()
+        assert batch.shape == (8,), name
+        if name == "prioritized":
+            assert bool(
+                (sampler._sum_tree[torch.arange(12)] > 0).all()
+                if hasattr(sampler._sum_tree, "__getitem__")
+                else True
+            )
+        if name == "slice":  # slices never cross an episode boundary
+            ep = batch["episode"].reshape(4, 2)
+            assert bool((ep[:, 0] == ep[:, 1]).all())
+
+
+def test_flattened_batches_are_refused():
+    # rb.extend(batch.reshape(-1)) of a collector's [envs, time] batch interleaves envs: an error
+    from torchrl.collectors import Collector
+
+    from torchrl_mega.envs import BatchedPointMazeEnv
+
+    env = BatchedPointMazeEnv(2, max_episode_steps=5)
+    collector = Collector(env, None, frames_per_batch=6, total_frames=12)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+    batches = list(collector)
+    collector.shutdown()
+    with pytest.raises(ValueError, match="interleaves the episodes"):
+        rb.extend(batches[0].reshape(-1))
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+    for batch in batches:  # the collector's own layout is fine
+        rb.extend(batch)
+    with pytest.raises(ValueError, match="num_envs=2"):
+        TensorDictReplayBuffer(storage=LazyTensorStorage(10), writer=RFAABWriter(num_envs=2)).extend(
+            _toy_batch(3, 4, [3, 3, 3])
+        )

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -176,11 +178,17 @@ class RFAABSampler(Sampler):
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.future_only = bool(state_dict.get("future_only", self.future_only))
 
-    def dumps(self, path) -> None:  # nothing to persist beyond state_dict
-        pass
+    def dumps(self, path) -> None:
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        with open(path / "sampler_metadata.json", "w") as f:
+            json.dump(self.state_dict(), f)
 
     def loads(self, path) -> None:
-        pass
+        file = Path(path) / "sampler_metadata.json"
+        if file.exists():  # buffers dumped before the sampler saved its state have none
+            with open(file) as f:
+                self.load_state_dict(json.load(f))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.ratios.name}, future_only={self.future_only})"

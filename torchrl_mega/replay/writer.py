@@ -31,7 +31,21 @@ class RFAABWriter(Writer):
     Because future goals only look forward, the surviving tail of a partly overwritten old episode still
     points only at its own transitions, so every stored slot stays valid for relabeling.
 
-    Unfinished episodes are part of :meth:`state_dict` (and :meth:`dumps`), so a resumed run loses nothing.
+    TorchRL's writer contract holds: the slots written are marked updated for every entity attached to the
+    storage (a ``PrioritizedSampler`` gives them its default priority; with
+    ``SliceSampler(end_key=("next", "done"))`` slices stay inside episodes), ``_write_count`` counts written
+    transitions, and :meth:`extend` returns, for each incoming transition, its storage slot once written
+    (``-1`` while its episode is still running).
+
+    Batches must keep the collector's ``[envs, time]`` layout. A flattened batch (``batch.reshape(-1)``, the
+    usual TorchRL habit) would interleave the episodes of different envs, and future relabeling would then
+    hand one env's goals to another: when the batch carries the collector's trajectory ids (``traj_key``),
+    a trajectory that changes without its episode ending is an error; ``num_envs`` checks the env dimension.
+
+    Unfinished episodes are part of :meth:`state_dict` (and :meth:`dumps`). After loading them, the writer
+    ends them before it writes anything new, as truncated episodes: resumed envs restart, and their new
+    episodes must not be stitched to the old ones. ``continue_pending=True`` keeps them running instead (only
+    right if the envs' own states were restored too).
 
     Args:
         done_key: the key marking the last transition of an episode. Defaults to ``("next", "done")``.
@@ -39,6 +53,13 @@ class RFAABWriter(Writer):
             lacks are skipped. ``None`` (default) stores everything the collector hands over, including the
             transforms' per-step bookkeeping that learning never reads: naming the keys the loss and the
             relabeling read makes every replay sample gather fewer fields.
+
+    Keyword Args:
+        num_envs: the number of parallel envs every batch must have (its leading dimension); ``None``
+            (default) takes it from the first batch.
+        traj_key: the collector's trajectory ids, used to detect interleaved episodes. Defaults to
+            ``("collector", "traj_ids")``; batches without it are not checked.
+        continue_pending: keep loaded unfinished episodes running. Defaults to ``False``.
 
     Example:
         >>> import torch
@@ -53,14 +74,28 @@ class RFAABWriter(Writer):
     """
 
     def __init__(
-        self, done_key: NestedKey = ("next", "done"), keys: Sequence[NestedKey] | None = None
+        self,
+        done_key: NestedKey = ("next", "done"),
+        keys: Sequence[NestedKey] | None = None,
+        *,
+        num_envs: int | None = None,
+        traj_key: NestedKey = ("collector", "traj_ids"),
+        continue_pending: bool = False,
     ) -> None:
         super().__init__()
         self.done_key = done_key
         self.keys = None if keys is None else list(dict.fromkeys(unravel_key(k) for k in (*keys, done_key)))
+        self.num_envs = None if num_envs is None else int(num_envs)
+        self.traj_key = unravel_key(traj_key)
+        self.continue_pending = bool(continue_pending)
         self._cursor = 0
         self._episodes = 0
+        self._write_count = 0
         self._pending: list[list[TensorDictBase]] = []
+        self._end_pending_before_writing = False
+        # per env: the trajectory id of the last transition seen, and whether it ended its episode
+        self._last_traj: torch.Tensor | None = None
+        self._last_done: torch.Tensor | None = None
 
     # -- writing -------------------------------------------------------------------------------------------
     def add(self, data: TensorDictBase) -> torch.Tensor:
@@ -71,7 +106,15 @@ class RFAABWriter(Writer):
         episode. Returns the storage indices written (possibly empty)."""
         if data.ndim == 0:
             raise ValueError("RFAABWriter.extend expects a batch of transitions with a time dimension")
+        if self._end_pending_before_writing:
+            self.end_pending_episodes()
         rows = data.reshape(-1, data.shape[-1]) if data.ndim > 1 else data.unsqueeze(0)
+        if self.num_envs is not None and rows.shape[0] != self.num_envs:
+            raise ValueError(
+                f"RFAABWriter(num_envs={self.num_envs}) got a batch of shape {tuple(data.shape)}: extend "
+                "with the collector's [envs, time] batch (not batch.reshape(-1))"
+            )
+        self._check_trajectories(rows)
         # "index" is what the buffer writes back into incoming batches; it is not part of a transition.
         rows = rows.exclude("index") if self.keys is None else rows.select(*self.keys, strict=False)
         if not self._pending:
@@ -108,6 +151,28 @@ class RFAABWriter(Writer):
                 out[env, s:e] = index[end - (e - s) : end]
         return out.reshape(data.shape)
 
+    def _check_trajectories(self, rows: TensorDictBase) -> None:
+        """Raises if a row's trajectory id changes where its episode did not end (interleaved envs)."""
+        if self.traj_key not in rows.keys(True, True):
+            return
+        ids = rows.get(self.traj_key).reshape(rows.shape[0], rows.shape[1])
+        done = rows.get(self.done_key).reshape(rows.shape[0], rows.shape[1]).bool()
+        if self._last_traj is not None and self._last_traj.shape[0] == ids.shape[0]:
+            ids_before = torch.cat([self._last_traj[:, None], ids[:, :-1]], 1)
+            done_before = torch.cat([self._last_done[:, None], done[:, :-1]], 1)
+        else:
+            ids_before, done_before = ids[:, :-1], done[:, :-1]
+            ids = ids[:, 1:]
+        if bool(((ids != ids_before) & ~done_before).any()):
+            raise ValueError(
+                "RFAABWriter: a trajectory changes in the middle of an episode, so the batch interleaves the "
+                "episodes of different envs (e.g. batch.reshape(-1)): extend with the collector's "
+                "[envs, time] batch"
+            )
+        full = rows.get(self.traj_key).reshape(rows.shape[0], rows.shape[1])
+        self._last_traj = full[:, -1].clone()
+        self._last_done = rows.get(self.done_key).reshape(rows.shape[0], rows.shape[1])[:, -1].bool().clone()
+
     def _write_episodes(self, episodes: list[TensorDictBase]) -> torch.Tensor:
         flat = torch.cat(episodes)
         device = flat.device
@@ -136,14 +201,19 @@ class RFAABWriter(Writer):
         # length is the highest slot ever written instead (as TorchRL's own ``write_at`` does).
         self._storage.set(index, flat, set_cursor=False)
         self._storage._len = min(max(len(self._storage), int(index.max()) + 1), capacity)
+        self._write_count += flat.shape[0]
+        for entity in self._storage._attached_entities_iter():  # e.g. a PrioritizedSampler: default priority
+            entity.mark_update(index)
         return index
 
     def end_pending_episodes(self) -> torch.Tensor:
         """Writes every unfinished episode as if it ended now (e.g. when resuming, since the envs restart).
 
         Future relabeling of these episodes only uses the steps that were actually collected."""
+        self._end_pending_before_writing = False
         finished = [torch.cat(chunks) for chunks in self._pending if chunks]
         self._pending = [[] for _ in self._pending]
+        self._last_traj = self._last_done = None
         if not finished:
             return torch.zeros(0, dtype=torch.long)
         return self._write_episodes(finished)
@@ -162,22 +232,42 @@ class RFAABWriter(Writer):
         self._cursor = 0
         self._episodes = 0
         self._pending = []
+        self._end_pending_before_writing = False
+        self._last_traj = self._last_done = None
+        if empty_write_count:
+            self._write_count = 0
 
     def state_dict(self) -> dict[str, Any]:
         pending = [torch.cat(chunks) if chunks else None for chunks in self._pending]
-        return {"cursor": self._cursor, "episodes": self._episodes, "pending": pending}
+        return {
+            "cursor": self._cursor,
+            "episodes": self._episodes,
+            "write_count": self._write_count,
+            "pending": pending,
+        }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self._cursor = int(state_dict["cursor"])
         self._episodes = int(state_dict["episodes"])
+        self._write_count = int(state_dict.get("write_count", 0))
         self._pending = [[] if td is None else [td] for td in state_dict["pending"]]
+        # the envs that produced these episodes restart: end them before anything new is written
+        self._end_pending_before_writing = not self.continue_pending and any(self._pending)
+        self._last_traj = self._last_done = None
 
     def dumps(self, path: str | Path) -> None:
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         state = self.state_dict()
         with open(path / "writer_metadata.json", "w") as f:
-            json.dump({"cursor": state["cursor"], "episodes": state["episodes"]}, f)
+            json.dump(
+                {
+                    "cursor": state["cursor"],
+                    "episodes": state["episodes"],
+                    "write_count": state["write_count"],
+                },
+                f,
+            )
         pending = {str(i): td for i, td in enumerate(state["pending"]) if td is not None}
         torch.save({"n_envs": len(state["pending"]), "pending": pending}, path / "writer_pending.pt")
 
