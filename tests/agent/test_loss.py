@@ -64,3 +64,44 @@ def test_action_l2_penalty_on_unscaled_actions(cls):
     loss.action_l2 = 0.0
     total, _ = loss.actor_loss(td)
     assert torch.allclose(with_penalty - total, info["action_penalty"], atol=1e-6)
+
+
+@pytest.mark.parametrize("cls", [GoalDDPGLoss, GoalTD3Loss])
+def test_reduction_and_priority_weights_as_torchrls_losses(cls):
+    torch.manual_seed(0)
+    actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+    data = batch(32)
+    loss = cls(actor, critic)  # one instance: TD3 draws its second critic afresh per instance
+    actor_mean, _ = loss.actor_loss(data)
+    loss.reduction = "none"
+    actor_each, _ = loss.actor_loss(data)
+    assert actor_each.shape == (32,)  # one value per sample, the penalty included
+    torch.testing.assert_close(actor_each.mean(), actor_mean)
+    critic_each, _ = loss.critic_loss(data)
+    assert critic_each.shape[-1] == 32
+    loss.reduction = "mean"
+    assert cls(actor, critic, reduction="sum").reduction == "sum"
+    # priority weights (what a PrioritizedSampler's buffer writes) weight both losses: weight 1 on sample 0
+    # only gives sample 0's loss
+    weighted = data.clone()
+    weighted["priority_weight"] = torch.zeros(32)
+    weighted["priority_weight"][0] = 1.0
+    actor_w, _ = loss.actor_loss(weighted)
+    torch.testing.assert_close(actor_w, actor_each[0], rtol=1e-4, atol=1e-5)
+
+
+def test_make_value_estimator_honours_value_type():
+    from torchrl.objectives.utils import ValueEstimators
+
+    actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+    loss = GoalDDPGLoss(actor, critic, gamma=0.9)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=0.5)
+    assert (
+        loss.gamma == 0.5
+        and loss.min_return == -2.0
+        and isinstance(loss.value_estimator, ClippedTD0Estimator)
+    )
+    with pytest.raises(NotImplementedError, match="TD\\(0\\)"):
+        loss.make_value_estimator(ValueEstimators.TDLambda)
+    with pytest.raises(TypeError, match="gamma only"):
+        loss.make_value_estimator(lmbda=0.9)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 from torchrl.objectives import DDPGLoss, TD3Loss
+from torchrl.objectives.utils import ValueEstimators
 from torchrl.objectives.value import TD0Estimator
 
 
@@ -69,14 +70,42 @@ class _GoalLossMixin:
         # Assigning ``loss.value_estimator = ...`` would be swallowed by nn.Module's submodule registration.
         self._value_estimator = estimator
 
-    def make_value_estimator(self, value_type=None, **hyperparams):
+    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams):
+        """(Re)installs the clipped TD(0) estimator, the only one the paper's agent uses.
+
+        Args:
+            value_type: ``None`` or ``ValueEstimators.TD0``; anything else raises (a TD(lambda) target would
+                need its own clipping).
+            **hyperparams: ``gamma`` only.
+        """
+        if value_type is not None and ValueEstimators(value_type) is not ValueEstimators.TD0:
+            raise NotImplementedError(
+                f"{type(self).__name__} supports the clipped TD(0) target only, not {value_type}: "
+                "use value_type=ValueEstimators.TD0 (or leave it out)"
+            )
+        unknown = set(hyperparams) - {"gamma"}
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__}.make_value_estimator takes gamma only, got {sorted(unknown)}"
+            )
         if "gamma" in hyperparams:
             self.gamma = float(hyperparams["gamma"])
+            self.min_return, self.max_return = return_bounds(self.gamma, self.min_return is not None)
         self._install_estimator()
         return self
 
     def action_penalty(self, action: torch.Tensor) -> torch.Tensor:
+        """The batch's mean penalty (a metric); :meth:`_actor_objective` applies it per sample."""
         return self.action_l2 * (action / self.action_scale).pow(2).mean()
+
+    def _actor_objective(
+        self, q: torch.Tensor, action: torch.Tensor, tensordict: TensorDictBase
+    ) -> torch.Tensor:
+        """``-Q + action_l2 * mean((pi / max_action)^2)`` per sample, reduced as TorchRL's losses reduce: by
+        ``reduction``, weighted by the batch's priority weights when prioritised replay supplies them."""
+        per_sample = -q + self.action_l2 * (action / self.action_scale).pow(2).mean(-1)
+        weights = self._maybe_get_priority_weight(tensordict)
+        return self._reduce_loss(per_sample, tensordict=tensordict, weights=weights)
 
 
 class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
@@ -91,6 +120,9 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         action_l2: coefficient of the penalty on ``action / max_action``. Defaults to 0.1.
         max_action: the actor's output bound. Defaults to 1.
         clip_target: clip targets to ``[-1 / (1 - gamma), 0]``. Defaults to ``True``.
+        reduction: ``"mean"`` (default), ``"sum"`` or ``"none"``, for both losses, as TorchRL's.
+        use_prioritized_weights: weight both losses by the batch's ``"priority_weight"`` (TorchRL's
+            prioritised replay writes it); ``"auto"`` (default) does so when the entry is present.
 
     Example:
         >>> import torch
@@ -118,8 +150,18 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         action_l2: float = 0.1,
         max_action: float = 1.0,
         clip_target: bool = True,
+        reduction: str | None = None,
+        use_prioritized_weights: str | bool = "auto",
     ) -> None:
-        super().__init__(actor_network, value_network, delay_actor=True, delay_value=True, loss_function="l2")
+        super().__init__(
+            actor_network,
+            value_network,
+            delay_actor=True,
+            delay_value=True,
+            loss_function="l2",
+            reduction=reduction,
+            use_prioritized_weights=use_prioritized_weights,
+        )
         self._setup_goal_loss(gamma, action_l2, max_action, clip_target)
 
     def _estimator_value_network(self):
@@ -138,15 +180,18 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         with self._cached_detached_value_params.to_module(self.value_network):
             td = self.value_network(td)
         q = td.get(self.tensor_keys.state_action_value).squeeze(-1)
-        penalty = self.action_penalty(td.get(self.actor_network.out_keys[0]))
-        return -q.mean() + penalty, {"action_penalty": penalty.detach(), "q_pi": q.detach().mean()}
+        action = td.get(self.actor_network.out_keys[0])
+        penalty = self.action_penalty(action)
+        loss = self._actor_objective(q, action, tensordict)
+        return loss, {"action_penalty": penalty.detach(), "q_pi": q.detach().mean()}
 
 
 class GoalTD3Loss(_GoalLossMixin, TD3Loss):
     """TD3 with clipped targets and the action l2 penalty (policy delay is the optimiser's job).
 
     Keyword Args:
-        gamma, action_l2, max_action, clip_target: as :class:`GoalDDPGLoss`.
+        gamma, action_l2, max_action, clip_target, reduction, use_prioritized_weights: as
+            :class:`GoalDDPGLoss`.
         policy_noise: std of the target policy smoothing noise, in units of ``max_action``. Defaults to 0.1.
         noise_clip: its clip, in units of ``max_action``. Defaults to 0.3.
     """
@@ -162,6 +207,8 @@ class GoalTD3Loss(_GoalLossMixin, TD3Loss):
         clip_target: bool = True,
         policy_noise: float = 0.1,
         noise_clip: float = 0.3,
+        reduction: str | None = None,
+        use_prioritized_weights: str | bool = "auto",
     ) -> None:
         super().__init__(
             actor_network,
@@ -173,6 +220,8 @@ class GoalTD3Loss(_GoalLossMixin, TD3Loss):
             loss_function="l2",
             delay_actor=True,
             delay_qvalue=True,
+            reduction=reduction,
+            use_prioritized_weights=use_prioritized_weights,
         )
         self._setup_goal_loss(gamma, action_l2, max_action, clip_target)
 
@@ -188,10 +237,12 @@ class GoalTD3Loss(_GoalLossMixin, TD3Loss):
         td = tensordict.select(*self.actor_network.in_keys, strict=False)
         with self.actor_network_params.to_module(self.actor_network):
             td = self.actor_network(td)
-        penalty = self.action_penalty(td.get(self.actor_network.out_keys[0]))
+        action = td.get(self.actor_network.out_keys[0])
+        penalty = self.action_penalty(action)
         q_td = td.select(*self.qvalue_network.in_keys, strict=False).expand(
             self.num_qvalue_nets, *td.batch_size
         )
         q = self._vmap_qvalue_network00(q_td, self._cached_detach_qvalue_network_params)
         q = q.get(self.tensor_keys.state_action_value).squeeze(-1)[0]
-        return -q.mean() + penalty, {"action_penalty": penalty.detach(), "q_pi": q.detach().mean()}
+        loss = self._actor_objective(q, action, tensordict)
+        return loss, {"action_penalty": penalty.detach(), "q_pi": q.detach().mean()}
