@@ -176,18 +176,23 @@ def measure_updates(setting: str, device: str, repeats: int) -> tuple[float, flo
     actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
     loss = GoalDDPGLoss(actor, critic, gamma=gamma, max_action=max_action)
     agent = GoalConditionedAgent(actor, critic, normalizer, loss).to(device)
-    td = TensorDict(
+    td = as_batch(o, g, a, r, o2, g2, done)
+    ours = median_ms(lambda: agent.update(td), repeats, device)
+    return floor, ours
+
+
+def as_batch(o, g, a, r, o2, g2, done) -> TensorDict:
+    """The floor's tensors as the replay batch our agent reads."""
+    return TensorDict(
         {
             "observation": o,
             "desired_goal": g,
             "action": a,
             "next": {"observation": o2, "desired_goal": g2, "reward": r, "done": done, "terminated": done},
         },
-        [batch],
-        device=device,
+        [o.shape[0]],
+        device=o.device,
     )
-    ours = median_ms(lambda: agent.update(td), repeats, device)
-    return floor, ours
 
 
 def main() -> None:

@@ -1,25 +1,14 @@
 """benchmarks/step_vs_floor.py: the floor computes what our agent does, so ratios compare like for like."""
 
-import importlib.util
-from pathlib import Path
-
 import torch
-from tensordict import TensorDict
 
 from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, make_actor_critic
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "step_vs_floor.py"
-
-
-def load():
-    spec = importlib.util.spec_from_file_location("step_vs_floor", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from .test_toy_entropy_gain import load_script
 
 
 def test_the_floor_is_the_same_update_as_ours():
-    module = load()
+    module = load_script("step_vs_floor")
     torch.manual_seed(0)
     obs, goal, act, max_action, hidden, batch = 3, 2, 2, 0.95, (16, 16), 64
     actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
@@ -42,15 +31,7 @@ def test_the_floor_is_the_same_update_as_ours():
     a = torch.rand(batch, act) * 2 - 1
     r = -torch.ones(batch, 1)
     done = torch.zeros(batch, 1, dtype=torch.bool)
-    td = TensorDict(
-        {
-            "observation": o,
-            "desired_goal": g,
-            "action": a,
-            "next": {"observation": o2, "desired_goal": g2, "reward": r, "done": done, "terminated": done},
-        },
-        [batch],
-    )
+    td = module.as_batch(o, g, a, r, o2, g2, done)
     for _ in range(3):  # the same losses and the same parameters, step after step
         ours = agent.update(td.clone())["loss_critic"]
         floor = bare.update(o, g, a, r, o2, g2, done)

@@ -19,11 +19,12 @@ from torchrl_mega.selection.toy import (
     simulate,
 )
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "toy_entropy_gain.py"
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 
 
-def load_script():
-    spec = importlib.util.spec_from_file_location("toy_entropy_gain", SCRIPT)
+def load_script(name: str = "toy_entropy_gain"):
+    """A script of benchmarks/ imported as a module."""
+    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
