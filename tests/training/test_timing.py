@@ -3,7 +3,10 @@
 import time
 
 import pytest
+from torchrl.envs import TransformedEnv
 
+from torchrl_mega.envs import BatchedPointMazeEnv, GoalEnvReward
+from torchrl_mega.selection import GoalSelectionTransform, GoalSelector
 from torchrl_mega.training import PhaseTimer, RunProgress
 
 
@@ -65,3 +68,37 @@ def test_run_progress_books_tests_and_their_mean():
     restored = RunProgress()
     restored.load_state_dict(progress.state_dict())
     assert restored.mean_test_success == pytest.approx(0.5) and restored.evaluations == 4
+
+
+class _SlowSelector(GoalSelector):
+    """The env's goals, after 10 ms: the selection time to be found."""
+
+    def select(self, observation, desired_goal, achieved_goal, **_):
+        time.sleep(0.01)
+        return desired_goal
+
+
+def test_selection_is_timed_from_outside_the_transform():
+    env = TransformedEnv(
+        BatchedPointMazeEnv(2, max_episode_steps=2, seed=0),
+        GoalSelectionTransform(_SlowSelector(), GoalEnvReward("torchrl_mega/PointMaze-v0")),
+    )
+    selector = env.transform.selector
+    assert not hasattr(env.transform, "select_seconds")  # the component measures nothing itself
+    timer = PhaseTimer()
+    remove = timer.time_calls(selector, "select", "selection", inside="env")
+    with timer.phase("env"):
+        env.rollout(6, break_when_any_done=False)  # resets at the start and after steps 2 and 4: 3 selections
+    shares = timer.flush(env_steps=12)
+    wall = shares["time_ms_per_env_step"] * 12 / 1000
+    assert shares["time_share_selection"] * wall == pytest.approx(0.03, abs=0.02)
+    assert shares["time_share_env"] + shares["time_share_selection"] + shares["time_share_other"] == (
+        pytest.approx(1.0)
+    )
+    assert timer.flush(env_steps=12)["time_share_selection"] == 0.0  # counted once
+    remove()
+    assert "select" not in vars(selector)
+    # a disabled timer leaves the selector alone and reads no counters
+    assert PhaseTimer(enabled=False).time_calls(selector, "select", "selection", inside="env")() is None
+    assert "select" not in vars(selector)
+    PhaseTimer(enabled=False, nested={"x": ("env", lambda: 1 / 0)})

@@ -9,9 +9,10 @@ entropy-gain selector build on the same :class:`CandidateSelector` (``omega.py``
 from __future__ import annotations
 
 import math
+import warnings
 from collections import defaultdict
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import torch
 from tensordict import NestedKey
@@ -77,6 +78,13 @@ class ReplayDensity(nn.Module):
 
     The model (and the fit counter and last entropy) is in the ``state_dict``; the buffer is only referenced.
 
+    Upkeep: the selector refits the model only when the training loop calls
+    ``selector.optimization_step(step)`` (after every optimisation step). A model that has fallen far behind
+    the buffer is stale: the buffer holds at least ``stale_growth`` (10) times as many goals as at the last
+    fit, and at least ``stale_min_goals`` (10,000: more goals than the configs' warm-ups store before the
+    first optimisation step). :meth:`warn_if_stale`, called at every selection, then warns once, naming
+    ``selector.optimization_step(step)``.
+
     Args:
         model: a :class:`~torchrl_mega.density.DensityModel`.
         replay: the replay buffer whose goals are modelled.
@@ -97,7 +105,12 @@ class ReplayDensity(nn.Module):
         >>> density = ReplayDensity(KDEDensity(), rb, fit_every=1, fit_samples=1000)
         >>> density.maybe_fit(step=1), density.log_prob(torch.zeros(3, 2)).shape
         (True, torch.Size([3]))
+        >>> density.warn_if_stale()  # fitted on the 50 goals the buffer holds
+        False
     """
+
+    stale_growth: ClassVar[int] = 10  # the upkeep rule: see warn_if_stale
+    stale_min_goals: ClassVar[int] = 10_000
 
     def __init__(
         self,
@@ -123,6 +136,10 @@ class ReplayDensity(nn.Module):
         self.register_buffer("fits", torch.zeros((), dtype=torch.long))
         self.register_buffer("entropy", torch.tensor(float("nan"), dtype=torch.float64))
         self.last_fit: dict[str, float] = {}
+        # goals the last fit drew from (stored and extra): not state, so that older checkpoints still load;
+        # None after a load until the next fit or staleness check
+        self.fitted_on: int | None = None
+        self._warned_stale = False
 
     @property
     def device(self) -> torch.device:
@@ -159,9 +176,33 @@ class ReplayDensity(nn.Module):
             samples = sample_stored(self.replay, self.fit_samples, self.key, device=self.device)
         self.last_fit = self.model.fit(samples)
         self.fits += 1
+        self.fitted_on = num_stored(self.replay) + (0 if extra is None else int(extra.shape[0]))
         if self.entropy_every > 0 and on_cadence(int(self.fits), self.entropy_every):
             self.entropy.fill_(float(self.estimate_entropy(samples)))
         return self.last_fit
+
+    def warn_if_stale(self) -> bool:
+        """Warns once if the model is stale (see the class docstring); returns whether it is stale."""
+        if not self.fitted:
+            return False
+        stored = num_stored(self.replay)
+        if self.fitted_on is None:  # fitted elsewhere or loaded: count the growth from now
+            self.fitted_on = stored
+        stale = stored >= max(self.stale_growth * self.fitted_on, self.stale_min_goals)
+        if stale and not self._warned_stale:
+            self._warned_stale = True
+            warnings.warn(
+                f"the {type(self.model).__name__} density model was last fitted when the replay buffer held "
+                f"{self.fitted_on} goals and it now holds {stored}: call selector.optimization_step(step) "
+                f"after every optimisation step (it refits the model every {self.fit_every} steps); until "
+                "then the selector scores its candidates with this stale model",
+                stacklevel=2,
+            )
+        return stale
+
+    def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
+        self.fitted_on = None  # the loaded model was fitted on another buffer's contents
+        super()._load_from_state_dict(*args, **kwargs)
 
     @torch.no_grad()
     def estimate_entropy(self, samples: torch.Tensor | None = None) -> torch.Tensor:
@@ -378,6 +419,8 @@ class CandidateSelector(GoalSelector):
             # The reference fits the density model once before the very first selection, so MEGA never
             # picks uniformly for want of a fit; the goals of the episodes that just ended count as stored.
             self.density.fit(extra=_flat_recent(recent, recent_lengths))
+        elif self.density is not None:
+            self.density.warn_if_stale()  # no optimization_step calls: the model would stay as first fitted
         goals = sample_candidates(
             self.replay,
             n,

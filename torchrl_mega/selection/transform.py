@@ -3,18 +3,27 @@
 from __future__ import annotations
 
 import inspect
-import time
 from collections.abc import Callable
+from multiprocessing.context import get_spawning_popen
+from typing import Any
 
 import torch
 from tensordict import NestedKey, TensorDictBase
-from torchrl.data import Bounded, Composite, Unbounded
+from tensordict.utils import _unravel_key_to_tuple
+from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 from torchrl.envs.transforms.utils import _get_reset
 
 from torchrl_mega.selection.base import GoalSelector
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+# Why the transform lives in the training process: what a copy in a worker would silently get wrong.
+_WHY_ONE_PROCESS = (
+    "its selector reads the replay buffer that the training loop fills and learns from all envs' episodes "
+    "(cutoff, density, GoalDisc), in the training process: a worker's copy would see neither"
+)
+_WHERE_IT_GOES = "TransformedEnv(ParallelEnv(n, make_env), GoalSelectionTransform(selector, reward_fn))"
 
 
 def _accepts(method: Callable, name: str) -> bool:
@@ -39,6 +48,12 @@ class GoalSelectionTransform(Transform):
     neither for the intrinsic success nor for the count (go-explore): only steps after which the episode goes
     on do.
 
+    These five entries (the behavioural goal, the env's goal and the three trackers) are per-env state,
+    declared in the env's state spec as well as its observation spec (as :class:`~torchrl.envs.RewardSum` and
+    :class:`~torchrl.envs.StepCounter` do): at a partial reset, ``TransformedEnv`` hands their values to the
+    transform, which keeps the rows that are not being reset (the parent env's reset entry, e.g. ``"_reset"``,
+    says which are) and starts the others.
+
     The transform also keeps the achieved goals of every env's running episode. When an env resets, the
     goals of the episode that has just ended there go to the selector with the new episode's start
     (``recent`` / ``recent_lengths`` of :meth:`~GoalSelector.select`), so that this episode, MEGA's newest
@@ -49,8 +64,20 @@ class GoalSelectionTransform(Transform):
     When an episode ends, the selector's :meth:`~GoalSelector.episode_end` receives its intrinsic success
     (the cutoff mechanism learns from it), its first observation and its behavioural goal, and, if it takes
     an ``achieved`` argument, whether the goal was reached at any step including the last (GoalDisc learns
-    from those). Only the envs being reset (the ``"_reset"`` mask of a partial reset) get a new goal; the
-    others keep theirs. Evaluation envs simply do without this transform.
+    from those).
+
+    Where it goes: on the training env, in the training process, appended to the batched env
+    (``TransformedEnv(SerialEnv(n, make_env), transform)``, the same over a ``ParallelEnv`` or the native
+    :class:`~torchrl_mega.envs.BatchedPointMazeEnv`), collected by a single-process collector. Built inside
+    each sub-env of a ``SerialEnv`` / ``ParallelEnv`` it raises when the batched env is made, and it refuses
+    to be sent to another process (a multiprocess collector): its selector reads the replay buffer that the
+    training loop fills and learns from every env's episodes, and a copy in a worker would see neither.
+    Evaluation envs simply do without it.
+
+    Upkeep: call ``selector.optimization_step(step)`` after every optimisation step (it refits the density
+    models, the discriminator, ...); a density-based selector warns once when its model has fallen far behind
+    the buffer (:class:`~torchrl_mega.selection.ReplayDensity`). To time selection apart from the env
+    (``train.timing``), :meth:`~torchrl_mega.training.PhaseTimer.time_calls` wraps ``selector.select``.
 
     Args:
         selector: the SELECT function.
@@ -62,7 +89,8 @@ class GoalSelectionTransform(Transform):
         achieved_goal_key: Defaults to ``"achieved_goal"``.
         observation_key: Defaults to ``"observation"``.
         reached_key, count_key, success_key: names of the tracking entries.
-        done_key: the done entry that ends episodes. Defaults to ``"done"``.
+        done_key: the done entry that ends episodes; its level's reset entry of the parent env marks partial
+            resets. Defaults to ``"done"``.
         success_reward: reward of an achieved goal. Defaults to 0.
         ended_episode_candidates: hand the just-ended episode's achieved goals to the selector at a reset.
             Defaults to ``True``.
@@ -78,6 +106,8 @@ class GoalSelectionTransform(Transform):
         >>> td = env.rollout(3)
         >>> bool((td["desired_goal"] == td["env_goal"]).all()), td["next", "goal_reached_count"].shape
         (True, torch.Size([2, 3, 1]))
+        >>> "goal_reached_count" in env.full_state_spec.keys()  # per-env state: partial resets see it
+        True
     """
 
     def __init__(
@@ -97,7 +127,8 @@ class GoalSelectionTransform(Transform):
         ended_episode_candidates: bool = True,
     ) -> None:
         super().__init__(
-            in_keys=[goal_key, achieved_goal_key, observation_key], out_keys=[goal_key, env_goal_key]
+            in_keys=[goal_key, achieved_goal_key, observation_key],
+            out_keys=[goal_key, env_goal_key, reached_key, count_key, success_key],
         )
         self.selector = selector
         self.reward_fn = reward_fn
@@ -120,60 +151,85 @@ class GoalSelectionTransform(Transform):
         self._episode_goals: torch.Tensor | None = None
         self._episode_lengths: torch.Tensor | None = None
         self._longest_bound = 0
-        self.select_seconds = 0.0  # wall time spent in selector.select (train.py's step-time breakdown)
+
+    # -- placement -----------------------------------------------------------------------------------------
+    def _check_batched_worker_compat(self) -> None:
+        # TorchRL's SerialEnv / ParallelEnv call this on each sub-env's transforms when they are made
+        raise RuntimeError(
+            "GoalSelectionTransform cannot live inside a SerialEnv/ParallelEnv sub-env: append it to the "
+            f"batched env instead, {_WHERE_IT_GOES}; {_WHY_ONE_PROCESS}"
+        )
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Pickled to start another process (a ParallelEnv worker, a multiprocess collector): refuse here,
+        # before the replay buffer's storage gives its own message about sharing storages.
+        if get_spawning_popen() is not None:
+            raise RuntimeError(
+                "GoalSelectionTransform cannot be sent to another process: keep it in the training process, "
+                f"appended to the batched env ({_WHERE_IT_GOES}), collected by a single-process Collector; "
+                f"{_WHY_ONE_PROCESS}"
+            )
+        return super().__getstate__()
+
+    @property
+    def reset_key(self) -> NestedKey:
+        """The parent env's reset entry at ``done_key``'s level (``"_reset"`` for a flat env)."""
+        parent = self.parent
+        keys = ["_reset"] if parent is None else parent.reset_keys
+        level = _unravel_key_to_tuple(self.done_key)[:-1]
+        for key in keys:
+            if _unravel_key_to_tuple(key)[:-1] == level:
+                return key
+        raise KeyError(f"the env has no reset entry for done_key {self.done_key!r} (its reset keys: {keys})")
 
     # -- episode boundaries --------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        env_goal = tensordict_reset.get(self.goal_key)
         batch = tensordict_reset.batch_size
-        device = env_goal.device
-        # TransformedEnv._reset hands transforms only the reset and state entries of the input, so the
-        # previous goals and counters are not visible here: EnvBase.reset merges the rows that are not being
-        # reset back from its input afterwards. Only the "_reset" mask tells which envs start an episode.
-        reset = _get_reset("_reset", tensordict) if tensordict is not None else None
-        if reset is None or reset.shape != batch:
-            reset = torch.ones(batch, dtype=torch.bool, device=device)
-        previous = tensordict.get(self.goal_key, None) if tensordict is not None else None
-        goal = (
-            previous.clone()
-            if previous is not None and previous.shape == env_goal.shape
-            else env_goal.clone()
-        )
+        new_env_goal = tensordict_reset.get(self.goal_key)
+        device = new_env_goal.device
+        reset = _get_reset(self.reset_key, tensordict).reshape(batch).to(device)
+        keep = reset.logical_not().unsqueeze(-1)
+
+        def kept(key: NestedKey, start: torch.Tensor) -> torch.Tensor:
+            # the state spec brings the previous value (absent at the first reset, when every env starts)
+            old = tensordict.get(key, None)
+            return start if old is None else torch.where(keep, old.to(device), start)
+
+        env_goal = kept(self.env_goal_key, new_env_goal)
+        goal = kept(self.goal_key, new_env_goal).clone()  # written in place below: not the env's tensor
         rows = reset.nonzero(as_tuple=True)
-        observation = tensordict_reset.get(self.observation_key)
         if rows[0].numel():
+            observation = tensordict_reset.get(self.observation_key)
             recent, recent_lengths = self._ended_episodes(reset)
             extra = (
                 {"recent": recent, "recent_lengths": recent_lengths} if self._selector_takes_recent else {}
             )
-            start = time.perf_counter()
             chosen = self.selector.select(
-                observation[rows], env_goal[rows], tensordict_reset.get(self.achieved_goal_key)[rows], **extra
+                observation[rows],
+                new_env_goal[rows],
+                tensordict_reset.get(self.achieved_goal_key)[rows],
+                **extra,
             )
-            self.select_seconds += time.perf_counter() - start
             goal[rows] = chosen.to(device=goal.device, dtype=goal.dtype)
-            self._remember_start(observation, rows, batch)
+            self._remember_start(observation, rows)
             if self._episode_lengths is not None and self._episode_lengths.shape == (reset.numel(),):
                 self._episode_lengths.masked_fill_(reset.reshape(-1).to(self._episode_lengths.device), 0)
+        zero = torch.zeros(*batch, 1, dtype=torch.long, device=device)
+        no = torch.zeros(*batch, 1, dtype=torch.bool, device=device)
         tensordict_reset.set(self.env_goal_key, env_goal)
         tensordict_reset.set(self.goal_key, goal)
-        zero_count = torch.zeros(*batch, 1, dtype=torch.long, device=device)
-        no = torch.zeros(*batch, 1, dtype=torch.bool, device=device)
-        keep = reset.logical_not().unsqueeze(-1)
-        for key, blank in ((self.count_key, zero_count), (self.success_key, no), (self.reached_key, no)):
-            old = tensordict.get(key, None) if tensordict is not None else None
-            tensordict_reset.set(
-                key, blank if old is None or old.shape != blank.shape else torch.where(keep, old, blank)
-            )
+        tensordict_reset.set(self.count_key, kept(self.count_key, zero))
+        tensordict_reset.set(self.success_key, kept(self.success_key, no))
+        tensordict_reset.set(self.reached_key, kept(self.reached_key, no))
         return tensordict_reset
 
-    def _remember_start(self, observation: torch.Tensor, rows: tuple[torch.Tensor, ...], batch) -> None:
+    def _remember_start(self, observation: torch.Tensor, rows: tuple[torch.Tensor, ...]) -> None:
         # The first observation of every running episode, handed to the selector when the episode ends
         # (GoalDisc learns D(s0, g)). Kept here rather than in the tensordict so that the replay buffer does
         # not store a second copy of the observation with every transition.
         start = self._start_observation
         if start is None or start.shape != observation.shape or start.device != observation.device:
-            start = self._start_observation = observation.detach().clone()
+            start = self._start_observation = observation.detach().clone()  # the first reset starts every env
         start[rows] = observation[rows].detach()
 
     def _ended_episodes(self, reset: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
@@ -238,12 +294,28 @@ class GoalSelectionTransform(Transform):
         return next_tensordict
 
     # -- specs ---------------------------------------------------------------------------------------------
+    def _state_specs(self, goal_spec: TensorSpec) -> dict[NestedKey, TensorSpec]:
+        """Specs of the per-env state, shaped as the goal (batch dims and one more)."""
+        shape, device = (*goal_spec.shape[:-1], 1), goal_spec.device
+        return {
+            self.goal_key: goal_spec.clone(),
+            self.env_goal_key: goal_spec.clone(),
+            self.count_key: Unbounded(shape, dtype=torch.long, device=device),
+            self.success_key: Bounded(0, 1, shape, dtype=torch.bool, device=device),
+            self.reached_key: Bounded(0, 1, shape, dtype=torch.bool, device=device),
+        }
+
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        goal_spec = observation_spec[self.goal_key]
-        shape = observation_spec.shape
-        device = goal_spec.device
-        observation_spec[self.env_goal_key] = goal_spec.clone()
-        observation_spec[self.count_key] = Unbounded((*shape, 1), dtype=torch.long, device=device)
-        observation_spec[self.success_key] = Bounded(0, 1, (*shape, 1), dtype=torch.bool, device=device)
-        observation_spec[self.reached_key] = Bounded(0, 1, (*shape, 1), dtype=torch.bool, device=device)
+        for key, spec in self._state_specs(observation_spec[self.goal_key]).items():
+            observation_spec[key] = spec
         return observation_spec
+
+    def transform_input_spec(self, input_spec: Composite) -> Composite:
+        # as RewardSum and StepCounter: the state spec makes TransformedEnv._reset pass these entries on
+        state_spec = input_spec["full_state_spec"]
+        if state_spec is None:
+            state_spec = Composite(shape=input_spec.shape, device=input_spec.device)
+        for key, spec in self._state_specs(self.parent.full_observation_spec[self.goal_key]).items():
+            state_spec[key] = spec
+        input_spec["full_state_spec"] = state_spec
+        return input_spec
