@@ -284,3 +284,20 @@ def test_sampling_selectors_draw_by_abs_q_when_all_candidates_are_invalid(cls, p
     picks, expected = torch.stack(picks), torch.stack(expected)
     assert float((picks.mean() - expected.mean()).abs()) < 4 * float(picks.std()) / 400**0.5
     assert float(picks.mean()) > float(torch.stack(lowest).mean()) + 8 * float(picks.std()) / 400**0.5
+
+
+def test_selectors_take_a_q_function_not_an_agent(pointmaze_replay):
+    # Q(s, g) = -|g - s|: MinQ picks the candidate farthest from the start; no agent object involved
+    def q_function(observation, goal):
+        return -(goal - observation).norm(dim=-1, keepdim=True)
+
+    selector = MinQSelector(pointmaze_replay, q_function, cutoff=QCutoff(0.98, 50))
+    selector.cutoff.value.fill_(-1e9)  # everything valid
+    obs, env_goal, ag = starts(pointmaze_replay, 2)
+    goals = selector.select(obs, env_goal, ag)
+    distance = (selector.last.goals - obs[:, None]).norm(dim=-1)
+    assert torch.equal(goals, selector.last.goals[torch.arange(2), distance.argmax(1)])
+    with pytest.raises(ValueError, match="q_function"):
+        MinQSelector(pointmaze_replay)
+    with pytest.raises(TypeError, match="once"):
+        MinQSelector(pointmaze_replay, q_function, agent=q_function)

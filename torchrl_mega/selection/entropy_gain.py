@@ -20,6 +20,7 @@ from torchrl_mega.selection.entropy import expected_entropy_gain
 from torchrl_mega.selection.selectors import (
     Candidates,
     CandidateSelector,
+    QFunction,
     ReplayDensity,
     masked_argmax,
     masked_argmin,
@@ -49,7 +50,8 @@ class EntropyGainSelector(CandidateSelector):
 
     Args:
         replay: the replay buffer.
-        agent: the agent (Q-values for the cutoff).
+        q_function: ``Q(s, g, pi(s, g))`` for the cutoff, e.g. ``agent.q_value`` (see
+            :class:`~torchrl_mega.selection.CandidateSelector`).
 
     Keyword Args:
         density: the achieved-goal :class:`ReplayDensity` (``p_ag``).
@@ -83,7 +85,7 @@ class EntropyGainSelector(CandidateSelector):
     def __init__(
         self,
         replay: ReplayBuffer,
-        agent: nn.Module | None = None,
+        q_function: QFunction | nn.Module | None = None,
         *,
         density: ReplayDensity,
         cutoff: QCutoff | None = None,
@@ -98,7 +100,7 @@ class EntropyGainSelector(CandidateSelector):
     ) -> None:
         super().__init__(
             replay,
-            agent,
+            q_function,
             density=density,
             cutoff=cutoff,
             num_candidates=num_candidates,

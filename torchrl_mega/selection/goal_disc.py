@@ -22,9 +22,11 @@ from torchrl_mega.selection.cutoff import QCutoff
 from torchrl_mega.selection.selectors import (
     Candidates,
     CandidateSelector,
+    QFunction,
+    as_q_function,
     masked_argmin,
-    module_device,
     on_cadence,
+    q_function_device,
 )
 
 __all__ = ["GoalDiscSelector"]
@@ -53,7 +55,8 @@ class GoalDiscSelector(CandidateSelector):
 
     Args:
         replay: the replay buffer (candidates).
-        agent: the agent (its device; Q-values if a cutoff is given). Optional.
+        q_function: ``Q(s, g, pi(s, g))`` (e.g. ``agent.q_value``), only if a cutoff is given; its module's
+            device is the discriminator's default device. Optional.
 
     Keyword Args:
         obs_dim, goal_dim: input sizes.
@@ -67,7 +70,7 @@ class GoalDiscSelector(CandidateSelector):
         cutoff: optional :class:`QCutoff`.
         num_candidates: ``N``. Defaults to 100.
         candidate_key: the stored entry candidates are drawn from. Defaults to the next achieved goal.
-        device: where the discriminator lives. Defaults to the agent's device (CPU without an agent).
+        device: where the discriminator lives. Defaults to the Q function's (CPU without one).
 
     Example:
         >>> import torch
@@ -85,7 +88,7 @@ class GoalDiscSelector(CandidateSelector):
     def __init__(
         self,
         replay: ReplayBuffer,
-        agent: nn.Module | None = None,
+        q_function: QFunction | nn.Module | None = None,
         *,
         obs_dim: int,
         goal_dim: int,
@@ -102,7 +105,7 @@ class GoalDiscSelector(CandidateSelector):
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__(
-            replay, agent, cutoff=cutoff, num_candidates=num_candidates, candidate_key=candidate_key
+            replay, q_function, cutoff=cutoff, num_candidates=num_candidates, candidate_key=candidate_key
         )
         if min(train_every, batch_size, history, train_steps) < 1:
             raise ValueError("train_every, batch_size, history and train_steps must be positive")
@@ -111,7 +114,7 @@ class GoalDiscSelector(CandidateSelector):
         self.batch_size = int(batch_size)
         self.history = int(history)
         self.train_steps = int(train_steps)
-        device = torch.device(device) if device is not None else module_device(agent)
+        device = torch.device(device) if device is not None else q_function_device(as_q_function(q_function))
         self.discriminator = make_mlp(
             self.obs_dim + self.goal_dim, 1, hidden=tuple(int(h) for h in hidden), layer_norm=bool(layer_norm)
         ).to(device)

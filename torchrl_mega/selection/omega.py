@@ -19,7 +19,7 @@ from torchrl_mega.selection.candidates import (
     stored,
 )
 from torchrl_mega.selection.cutoff import QCutoff
-from torchrl_mega.selection.selectors import Candidates, MEGASelector, ReplayDensity, on_cadence
+from torchrl_mega.selection.selectors import Candidates, MEGASelector, QFunction, ReplayDensity, on_cadence
 
 __all__ = ["OMEGASelector", "omega_alpha"]
 
@@ -52,7 +52,8 @@ class OMEGASelector(MEGASelector):
 
     Args:
         replay: the replay buffer.
-        agent: the agent (Q-values for the cutoff).
+        q_function: ``Q(s, g, pi(s, g))`` for the cutoff, e.g. ``agent.q_value`` (see
+            :class:`~torchrl_mega.selection.CandidateSelector`).
 
     Keyword Args:
         density: the achieved-goal :class:`ReplayDensity` (refitted on its own cadence).
@@ -75,7 +76,7 @@ class OMEGASelector(MEGASelector):
     def __init__(
         self,
         replay: ReplayBuffer,
-        agent: nn.Module | None = None,
+        q_function: QFunction | nn.Module | None = None,
         *,
         density: ReplayDensity,
         cutoff: QCutoff | None = None,
@@ -90,7 +91,7 @@ class OMEGASelector(MEGASelector):
     ) -> None:
         super().__init__(
             replay,
-            agent,
+            q_function,
             density=density,
             cutoff=cutoff,
             num_candidates=num_candidates,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -37,12 +38,39 @@ __all__ = [
     "DiverseSelector",
     "MEGASelector",
     "MinQSelector",
+    "QFunction",
     "ReplayDensity",
+    "as_q_function",
     "masked_argmax",
     "masked_argmin",
     "masked_sample",
     "on_cadence",
 ]
+
+
+QFunction = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def as_q_function(q: QFunction | nn.Module | None) -> QFunction | None:
+    """A Q function ``(observation [M, obs], goal [M, G]) -> Q(s, g, pi(s, g)) [M, 1]``: ``q`` itself, or
+    the ``q_value`` method of an object that has one (e.g. a
+    :class:`~torchrl_mega.agent.GoalConditionedAgent`)."""
+    if q is None:
+        return None
+    method = getattr(q, "q_value", None)
+    if callable(method):
+        return method
+    if not callable(q):
+        raise TypeError(
+            f"expected a Q function (observation, goal) -> Q, or an object with q_value, got {q!r}"
+        )
+    return q
+
+
+def q_function_device(q: QFunction | None, default: torch.device | str = "cpu") -> torch.device:
+    """Where a Q function's inputs go: the device of the module it is bound to (or is), else ``default``."""
+    owner = getattr(q, "__self__", q)
+    return module_device(owner if isinstance(owner, nn.Module) else None, default)
 
 
 def module_device(module: nn.Module | None, default: torch.device | str = "cpu") -> torch.device:
@@ -313,7 +341,7 @@ class CandidateSelector(GoalSelector):
     :meth:`select` draws ``num_candidates`` stored achieved goals per resetting env (uniformly over the stored
     goals and the goals of the episode that has just ended in that env, when the caller passes them, as
     :class:`~torchrl_mega.selection.GoalSelectionTransform` does); if a cutoff is set, it
-    computes ``Q(s0, g, pi(s0, g))`` for all candidates of all envs in one batched call of the agent's critic
+    computes ``Q(s0, g, pi(s0, g))`` for all candidates of all envs in one batched call of the Q function
     and marks candidates below the cutoff invalid. Subclasses implement :meth:`_choose` (the line (*) of
     Algorithm 2), returning one index per env among the valid candidates; envs with no valid candidate take
     their highest-Q one (``all_invalid_rule = "highest_q"``) or draw one in proportion to ``|Q|``
@@ -321,8 +349,10 @@ class CandidateSelector(GoalSelector):
     is returned. An unfitted density model is fitted once before the first selection.
 
     :meth:`optimization_step` refits the density model on its cadence; :meth:`episode_end` feeds the cutoff.
-    The agent and the buffer are referenced, not owned: the selector's ``state_dict`` holds only its own state
-    (density model, cutoff, and what subclasses add).
+    The Q function and the buffer are referenced, not owned: the selector's ``state_dict`` holds only its own
+    state (density model, cutoff, and what subclasses add). The selector never reaches into an agent: it is
+    handed ``Q(s, g, pi(s, g))`` as a function (what the cutoff and MinQ need; the cutoff gets gamma and the
+    horizon itself).
 
     A new selector is a subclass with a ``_choose``, e.g. the valid candidate nearest the env's goal:
 
@@ -342,10 +372,13 @@ class CandidateSelector(GoalSelector):
 
     Args:
         replay: the replay buffer (candidates are its stored ``("next", "achieved_goal")``).
-        agent: a :class:`~torchrl_mega.agent.GoalConditionedAgent` (for ``q_value``); may be ``None`` for a
+        q_function: ``(observation [M, obs], goal [M, G]) -> Q(s, g, pi(s, g)) [M, 1]`` on raw inputs, e.g.
+            ``agent.q_value``; an object with a ``q_value`` method (a
+            :class:`~torchrl_mega.agent.GoalConditionedAgent`) is taken as that method. ``None`` for a
             selector that needs no Q-values (no cutoff, not MinQ).
 
     Keyword Args:
+        agent: an alias of ``q_function`` (an object with ``q_value``), for callers that pass it by name.
         density: a :class:`ReplayDensity` (MEGA, OMEGA, Diverse, entropy gain).
         cutoff: a :class:`QCutoff`, or ``None`` to use every candidate (appendix D.4's ablation).
         num_candidates: ``N``. Defaults to 100.
@@ -361,8 +394,9 @@ class CandidateSelector(GoalSelector):
     def __init__(
         self,
         replay: ReplayBuffer,
-        agent: nn.Module | None = None,
+        q_function: QFunction | nn.Module | None = None,
         *,
+        agent: nn.Module | None = None,
         density: ReplayDensity | None = None,
         cutoff: QCutoff | None = None,
         num_candidates: int = 100,
@@ -373,10 +407,15 @@ class CandidateSelector(GoalSelector):
             raise ValueError(f"num_candidates must be positive, got {num_candidates}")
         if self.needs_density and density is None:
             raise ValueError(f"{type(self).__name__} needs a density model (density=ReplayDensity(...))")
-        if (cutoff is not None or self.uses_q) and agent is None:
-            raise ValueError(f"{type(self).__name__} with Q-values (cutoff or MinQ) needs the agent")
+        if q_function is not None and agent is not None:
+            raise TypeError("pass the Q function once: q_function= or agent=, not both")
+        q_function = as_q_function(q_function if q_function is not None else agent)
+        if (cutoff is not None or self.uses_q) and q_function is None:
+            raise ValueError(
+                f"{type(self).__name__} with Q-values (cutoff or MinQ) needs q_function= (e.g. agent.q_value)"
+            )
         self.replay = replay
-        self.__dict__["agent"] = agent  # referenced, not a submodule: its state is the agent's checkpoint
+        self.__dict__["q_function"] = q_function  # referenced: its state is the agent's checkpoint
         self.density = density
         self.cutoff = cutoff
         self.num_candidates = int(num_candidates)
@@ -389,7 +428,7 @@ class CandidateSelector(GoalSelector):
     def device(self) -> torch.device:
         if self.density is not None:
             return self.density.device
-        return module_device(self.__dict__["agent"])
+        return q_function_device(self.__dict__["q_function"])
 
     @torch.no_grad()
     def select(
@@ -504,15 +543,13 @@ class CandidateSelector(GoalSelector):
     def _q_values(
         self, observation: torch.Tensor, goals: torch.Tensor, extra: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        agent = self.__dict__["agent"]
+        q_function = self.__dict__["q_function"]
         n, num = goals.shape[:2]
         all_goals = goals if extra is None else torch.cat([goals, extra.to(goals)], 1)
         width = all_goals.shape[1]
         obs = observation.unsqueeze(1).expand(n, width, observation.shape[-1])
-        agent_device = module_device(agent)
-        q = agent.q_value(
-            obs.reshape(n * width, -1).to(agent_device), all_goals.reshape(n * width, -1).to(agent_device)
-        )
+        q_device = q_function_device(q_function)
+        q = q_function(obs.reshape(n * width, -1).to(q_device), all_goals.reshape(n * width, -1).to(q_device))
         q = q.reshape(n, width).to(self.device)
         return q[:, :num], (None if extra is None else q[:, num:])
 
