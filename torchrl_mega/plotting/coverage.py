@@ -86,7 +86,7 @@ def load_replay_goals(run_dir: str | Path) -> ReplayGoals:
     """Reads the achieved goals of a PointMaze run's checkpointed replay buffer, in env-step order.
 
     Args:
-        run_dir: the run directory (its ``checkpoint/`` or, after an interrupted save, ``checkpoint.old/``).
+        run_dir: the run directory (its newest complete checkpoint is read, see ``find_checkpoint``).
 
     Returns:
         The goals.

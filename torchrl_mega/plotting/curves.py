@@ -83,7 +83,7 @@ METRIC_LABELS: dict[str, str] = {
 CONFIG_FILE = Path(".hydra") / "config.yaml"
 SCALARS_DIR = Path("logs") / "scalars"
 # Never descended into while looking for runs: big (replay memmaps) or never holding a run.
-_SKIP_DIRS = {"checkpoint", "checkpoint.old", "checkpoint.tmp", "logs", "__pycache__"}
+_SKIP_DIRS = {"checkpoint", "checkpoints", "checkpoint.old", "checkpoint.tmp", "logs", "__pycache__"}
 _MISSING = object()  # config_get's "no default"
 _ABSENT = object()
 
