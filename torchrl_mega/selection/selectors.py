@@ -457,7 +457,9 @@ class CandidateSelector(GoalSelector):
         if self.density is not None and not self.density.fitted:
             # The reference fits the density model once before the very first selection, so MEGA never
             # picks uniformly for want of a fit; the goals of the episodes that just ended count as stored.
-            self.density.fit(extra=_flat_recent(recent, recent_lengths))
+            # Gradients on: selection runs under no_grad (here and in collectors), a flow or RND fit trains.
+            with torch.enable_grad():
+                self.density.fit(extra=_flat_recent(recent, recent_lengths))
         elif self.density is not None:
             self.density.warn_if_stale()  # no optimization_step calls: the model would stay as first fitted
         goals = sample_candidates(
