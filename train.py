@@ -3,7 +3,7 @@
 python train.py                                   # short FetchReach run (CPU, a few minutes)
 python train.py env=pointmaze selector=mega       # the paper's PointMaze
 python train.py -m seed=0,1 agent=ddpg,td3        # a sweep (add hydra/launcher=joblib for parallel jobs)
-python train.py resume=outputs/2026-12-14/20-00-00  # continue a killed run
+python train.py resume=outputs/2026-12-14/20-00-00  # continue a stopped run (README: what may change)
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 from tqdm import tqdm
 
 from torchrl_mega.agent import NonFiniteLossError
@@ -24,10 +25,18 @@ from torchrl_mega.training import (
     EpisodeStats,
     MetricMeans,
     MissingCheckpointError,
+    NonFiniteError,
     OptimizationSchedule,
+    RunFinished,
+    RunGuard,
     RunProgress,
+    RunStopped,
+    apply_resume_changes,
+    check_finite,
     desired_goal_coverage,
+    divergence_advice,
     evaluate,
+    finite_actions,
     load_checkpoint,
     make_agent,
     make_collector,
@@ -49,7 +58,10 @@ from torchrl_mega.training.cli import exit_on_bad_overrides
 CONF_DIR = Path(__file__).parent / "conf"
 
 
-def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> dict[str, float]:
+def train(
+    cfg: DictConfig, run_dir: Path, resume_from: Path | None = None, guard: RunGuard | None = None
+) -> dict[str, float]:
+    guard = guard or RunGuard(run_dir)  # (not entered: no lock, no signal handling, never asks to stop)
     # --- build: env, agent, replay, SELECT -------------------------------------------------------------
     reward_fn = make_reward_fn(cfg)
     eval_env = make_eval_env(cfg)
@@ -63,11 +75,13 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
     if resume_from is not None:
         state = load_checkpoint(resume_from, replay)
         restore_training_state(state, agent=agent, selector=selector, schedule=schedule, progress=progress)
+        apply_resume_changes(cfg, agent=agent, progress=progress)  # a new learning rate, new cadences
         replay.writer.end_pending_episodes()  # the envs restart: unfinished episodes end where they stopped
         train_env.set_seed(int(cfg.seed) + progress.env_steps)
-    logger = make_logger(cfg, run_dir)
+    logger = make_logger(cfg, run_dir, progress.env_steps)  # drops rows logged after the checkpoint
 
-    def checkpoint() -> None:
+    def checkpoint(last_batch: TensorDictBase) -> None:
+        check_finite(agent, progress.env_steps, last_batch)  # diverged weights are never saved
         state = training_state(
             OmegaConf.to_container(cfg, resolve=True),
             agent=agent,
@@ -75,16 +89,17 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
             schedule=schedule,
             progress=progress,
         )
-        save_checkpoint(run_dir, state, replay if cfg.train.checkpoint_replay else None)
+        save_checkpoint(run_dir, state, replay if cfg.train.checkpoint_replay and len(replay) else None)
 
     def log(values: dict[str, float]) -> None:
+        check_finite(agent, progress.env_steps)
         for name, value in values.items():
             logger.log_scalar(name, value, step=progress.env_steps)
 
     def test() -> float:
         result = evaluate(
             eval_env,
-            agent.actor,
+            greedy,
             cfg.train.eval_episodes,
             cfg.env.max_episode_steps,
             success=cfg.env.eval_success,
@@ -94,9 +109,11 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
         return result["test_success"]
 
     # --- loop: collect with the exploration policy, store, optimise, evaluate ---------------------------
-    policy = agent.exploration_policy(
-        train_env.action_spec, noise=cfg.agent.action_noise, eps=cfg.agent.epsilon
+    # (a diverged actor stops the run before an env acts on its actions)
+    policy = finite_actions(
+        agent.exploration_policy(train_env.action_spec, noise=cfg.agent.action_noise, eps=cfg.agent.epsilon)
     )
+    greedy = finite_actions(agent.actor)
     collector = make_collector(cfg, train_env, policy, collected=progress.env_steps)
     timer = make_timer(cfg, train_env, progress.env_steps)  # train.timing=true: where each step's time goes
     episodes, losses = EpisodeStats(), MetricMeans()
@@ -119,7 +136,8 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
             progress.optim_steps += 1
             with timer.phase("density"):  # density refits and the selectors' other models
                 selector.optimization_step(progress.optim_steps)
-        if progress.eval_cadence.due(progress.env_steps):
+        end = progress.env_steps >= cfg.train.total_steps  # then the final evaluation and checkpoint follow
+        if progress.eval_cadence.due(progress.env_steps) and not end:
             with timer.phase("evaluation"):
                 bar.set_postfix(test_success=f"{test():.2f}")
         if progress.log_cadence.due(progress.env_steps):
@@ -135,26 +153,22 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
                         "desired_goal_coverage": desired_goal_coverage(replay, reward_fn),
                     }
                 )
-        if progress.checkpoint_cadence.due(progress.env_steps):
+        if progress.checkpoint_cadence.due(progress.env_steps) and not end:
             with timer.phase("checkpoint"):
-                checkpoint()
+                checkpoint(batch)
         bar.update(n)
-        if progress.env_steps >= cfg.train.total_steps:
+        if end or guard.stop_requested:  # SIGINT / SIGTERM: stop after a whole step
             break
     bar.close()
     collector.shutdown()
+    if guard.stop_requested and progress.env_steps < cfg.train.total_steps:  # save, say how to go on
+        checkpoint(batch)
+        raise guard.stopped(progress.env_steps)
 
     # --- finish: a last evaluation and checkpoint ------------------------------------------------------
     test()
-    checkpoint()
-    summary = {
-        "env_steps": progress.env_steps,
-        "optim_steps": progress.optim_steps,
-        "episodes": progress.episodes,
-        "test_success": progress.last_test_success,
-        "best_test_success": progress.best_test_success,
-        "mean_test_success": progress.mean_test_success,
-    }
+    checkpoint(batch)
+    summary = progress.summary()
     print(
         f"done: {cfg.env.name} / {cfg.selector.name} / {cfg.agent.name}, {summary['env_steps']} env steps, "
         f"{summary['optim_steps']} optimisation steps: test success {summary['test_success']:.2f} "
@@ -165,19 +179,27 @@ def train(cfg: DictConfig, run_dir: Path, resume_from: Path | None = None) -> di
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
     try:
-        hydra_cfg = HydraConfig.get()
-        cfg, run_dir, resume_from = setup_run(
-            cfg, Path(hydra_cfg.runtime.output_dir), list(hydra_cfg.overrides.task)
-        )
-        # what a sweeper (e.g. Optuna) optimises: train.objective is test_success, best_ or mean_test_success
-        return train(cfg, run_dir, resume_from)[cfg.train.get("objective", "test_success")]
-    except NonFiniteLossError as err:
-        print(f"error: {err}; the last good checkpoint is kept", file=sys.stderr)
+        cfg, run_dir, resume_from = setup_run(cfg, run_dir, list(hydra_cfg.overrides.task))
+        with RunGuard(run_dir) as guard:  # one process per run directory; SIGINT / SIGTERM stop cleanly
+            summary = train(cfg, run_dir, resume_from, guard)
+    except RunFinished as finished:  # resume= of a finished run
+        print(finished)
+        summary = finished.summary
+    except RunStopped as stop:
+        print(f"stopped: {stop}", file=sys.stderr)
+        stop.hand_over()  # to a launcher's own handler, if any (submitit's requeues the job)
+        sys.exit(stop.exit_code)
+    except (NonFiniteLossError, NonFiniteError) as err:
+        print(f"error: {err}; {divergence_advice(run_dir, cfg.agent.lr)}", file=sys.stderr)
         sys.exit(3)
     except (ConfigError, UnknownEnvError, MissingCheckpointError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+    # what a sweeper (e.g. Optuna) optimises: train.objective is test_success, best_ or mean_test_success
+    return summary[cfg.train.get("objective", "test_success")]
 
 
 if __name__ == "__main__":

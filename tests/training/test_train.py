@@ -37,8 +37,8 @@ SHORT_EPISODES = [
 ]
 
 
-def run(args, cwd, timeout=240, check=True):
-    env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": "0"}
+def run(args, cwd, timeout=240, check=True, env=None):
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": "0", **(env or {})}
     proc = subprocess.run(
         [sys.executable, str(ROOT / "train.py"), *args],
         cwd=cwd,
@@ -78,6 +78,9 @@ def test_short_run_writes_logs_and_checkpoint(tmp_path):
         ("+experiment=paper_nope", "unknown experiment 'paper_nope'"),
         ("ablation=no_goexp", "unknown ablation 'no_goexp'"),
         ("train.replay_keys=[observation,actoin]", "train.replay_keys: ['actoin'] are not entries"),
+        ("train.batch_size=abc", "train.batch_size='abc': must be an integer >= 1"),
+        ("train.num_envs=0", "train.num_envs=0: must be an integer >= 1"),
+        ("train.total_steps=50", "train.total_steps=50 is less than one episode per training env"),
     ],
 )
 def test_bad_input_gets_one_clear_line(tmp_path, arg, needle):
@@ -141,12 +144,64 @@ def test_non_finite_loss_stops_with_one_line_and_keeps_last_checkpoint(tmp_path)
     proc = run(args, tmp_path, check=False)
     assert proc.returncode == 3
     lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
-    assert len(lines) == 1 and "non-finite loss" in lines[0] and "last good checkpoint is kept" in lines[0]
+    assert len(lines) == 1 and "non-finite loss" in lines[0], proc.stderr[-2000:]
+    # what is kept, and the command that continues it with the advised fix (agent.lr may change on resume)
+    assert lines[0].endswith(
+        "the checkpoint of env step 100 is kept (checked before it was saved); continue it with a smaller "
+        f"learning rate: python train.py resume={run_dir} agent.lr=1e+29"
+    )
     state = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False)
     # optimisation starts at 200 stored transitions and fails at once: the checkpoint of step 100 survives
     assert state["progress"]["env_steps"] == 100 and state["progress"]["optim_steps"] == 0
     weights = [v for k, v in state["agent"]["modules"].items() if k.endswith("weight")]
     assert weights and all(torch.isfinite(w).all() for w in weights)
+
+
+def test_diverged_weights_stop_the_run_before_an_env_or_a_checkpoint_sees_them(tmp_path):
+    # lr=1e20: the first step leaves finite weights so large that the actor's LayerNorm overflows; its loss
+    # was finite, and the next batch's actions are NaN (with one optimisation step per batch)
+    run_dir = tmp_path / "run"
+    args = [
+        "env=pointmaze",
+        "agent.hidden=[16,16]",
+        "train.num_envs=2",
+        "train.optimize_every=2",
+        "train.batch_size=32",
+        "train.min_buffer=200",
+        "train.random_steps=200",
+        "train.total_steps=600",
+        "train.checkpoint_every=100",
+        "train.eval_every=0",
+        "train.progress=false",
+        "agent.lr=1e20",
+        "torch_threads=1",
+        f"hydra.run.dir={run_dir}",
+    ]
+    proc = run(args, tmp_path, check=False)
+    assert proc.returncode == 3 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and lines[0].startswith(
+        "error: the actor's actions are not finite at env step 200 (its weights diverged); the checkpoint of "
+        "env step 100 is kept"
+    )
+    # the divergent step came right before the checkpoint of step 200, which was not written
+    assert torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False)["progress"]["env_steps"] == 100
+
+
+def test_unwritable_run_directory_is_one_line(tmp_path):
+    (tmp_path / "file").touch()
+    proc = run([*TINY, f"hydra.run.dir={tmp_path}/file/run"], tmp_path, check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert [line for line in proc.stderr.splitlines() if line.startswith("error:")] == [
+        f"error: hydra.run.dir={tmp_path}/file/run: cannot write there (Not a directory)"
+    ]
+
+
+def test_glob_sweep_runs(tmp_path):
+    # Hydra's glob() over the selector options (mi* matches minq only), which the pre-check once rejected
+    args = ["-m", *SHORT_EPISODES, "env=pointmaze", "selector=glob(mi*)", "train.total_steps=160"]
+    proc = run([*args, f"hydra.sweep.dir={tmp_path}/sweep"], tmp_path)
+    assert proc.stdout.count("done: pointmaze / minq / ddpg, 160 env steps") == 1, proc.stdout[-2000:]
 
 
 @pytest.mark.parametrize("launcher", ["basic", "joblib"])

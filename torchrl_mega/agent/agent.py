@@ -90,11 +90,11 @@ class GoalConditionedAgent(nn.Module):
             if actor_loss is None
             else torch.stack([critic_loss.detach(), actor_loss.detach()])
         )
-        if not bool(torch.isfinite(losses).all()):
+        if not bool(torch.isfinite(losses).all()):  # the one host sync of a step; nothing is touched yet
             raise NonFiniteLossError(
                 f"non-finite loss at optimisation step {step} (critic {critic_loss.item():.4g}"
                 + ("" if actor_loss is None else f", actor {actor_loss.item():.4g}")
-                + "): lower the learning rate or check the rewards and observations"
+                + "; the step was not applied)"
             )
         # One backward for both: the actor loss reads the critic through detached parameters, so stepping the
         # critic first would invalidate the actor's graph; neither loss sends gradient into the other network.

@@ -22,25 +22,49 @@ from torchrl_mega.training.factories import (
     make_selector,
     make_timer,
     make_train_env,
+    validate_config,
+)
+from torchrl_mega.training.guard import (
+    NonFiniteError,
+    RunGuard,
+    RunStopped,
+    check_finite,
+    divergence_advice,
+    finite_actions,
 )
 from torchrl_mega.training.metrics import desired_goal_coverage
-from torchrl_mega.training.progress import Cadence, EpisodeStats, MetricMeans, RunProgress
+from torchrl_mega.training.progress import (
+    Cadence,
+    EpisodeStats,
+    MetricMeans,
+    RunProgress,
+    truncate_scalar_logs,
+)
 from torchrl_mega.training.schedule import OptimizationSchedule
-from torchrl_mega.training.setup import setup_run
+from torchrl_mega.training.setup import RESUMABLE, RunFinished, apply_resume_changes, setup_run
 from torchrl_mega.training.timing import PhaseTimer
 
 __all__ = [
+    "RESUMABLE",
     "Cadence",
     "ConfigError",
     "EpisodeStats",
     "MetricMeans",
     "MissingCheckpointError",
+    "NonFiniteError",
     "OptimizationSchedule",
     "PhaseTimer",
+    "RunFinished",
+    "RunGuard",
     "RunProgress",
+    "RunStopped",
+    "apply_resume_changes",
+    "check_finite",
     "desired_goal_coverage",
+    "divergence_advice",
     "evaluate",
     "find_checkpoint",
+    "finite_actions",
     "load_checkpoint",
     "make_agent",
     "make_collector",
@@ -57,4 +81,6 @@ __all__ = [
     "save_checkpoint",
     "setup_run",
     "training_state",
+    "truncate_scalar_logs",
+    "validate_config",
 ]

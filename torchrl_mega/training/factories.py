@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from torchrl_mega.agent import (
 from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
 from torchrl_mega.replay import MEPSampler, RFAABRatios, RFAABSampler, RFAABWriter
 from torchrl_mega.selection import GoalSelectionTransform, GoalSelector
+from torchrl_mega.training.progress import truncate_scalar_logs
 from torchrl_mega.training.timing import PhaseTimer
 
 
@@ -192,6 +194,102 @@ def make_relabeler(cfg: DictConfig, reward_fn) -> RFAABSampler:
     )
 
 
+# Numeric settings: key -> (integer?, the range in words, the range). Keys a config lacks (e.g. TD3's noise
+# under agent=ddpg) are skipped; those of _NULLABLE may be null.
+_NUMBERS: dict[str, tuple[bool, str, Callable[[float], bool]]] = {
+    "seed": (True, "in [0, 2^32)", lambda v: 0 <= v < 2**32),  # NumPy's seed range
+    "torch_threads": (True, ">= 1", lambda v: v >= 1),
+    "env.max_episode_steps": (True, ">= 1", lambda v: v >= 1),
+    "train.total_steps": (True, ">= 1", lambda v: v >= 1),
+    "train.num_envs": (True, ">= 1", lambda v: v >= 1),
+    "train.steps_per_batch": (True, ">= 1", lambda v: v >= 1),
+    "train.optimize_every": (True, ">= 1", lambda v: v >= 1),
+    "train.batch_size": (True, ">= 1", lambda v: v >= 1),
+    "train.min_buffer": (True, ">= 0", lambda v: v >= 0),
+    "train.random_steps": (True, ">= 0", lambda v: v >= 0),
+    "train.relabel_warmup_steps": (True, ">= 0", lambda v: v >= 0),
+    "train.buffer_size": (True, ">= 1", lambda v: v >= 1),
+    "train.eval_every": (True, ">= 0 (0: only the final evaluation)", lambda v: v >= 0),
+    "train.eval_episodes": (True, ">= 1", lambda v: v >= 1),
+    "train.eval_envs": (True, ">= 1", lambda v: v >= 1),
+    "train.log_every": (True, ">= 0 (0: never)", lambda v: v >= 0),
+    "train.checkpoint_every": (True, ">= 0 (0: only the final checkpoint)", lambda v: v >= 0),
+    "agent.lr": (False, "> 0", lambda v: 0 < v < math.inf),
+    "agent.gamma": (False, "in [0, 1)", lambda v: 0 <= v < 1),
+    "agent.tau": (False, "in (0, 1]", lambda v: 0 < v <= 1),
+    "agent.grad_clip": (False, "> 0", lambda v: 0 < v < math.inf),
+    "agent.action_l2": (False, ">= 0", lambda v: 0 <= v < math.inf),
+    "agent.action_noise": (False, ">= 0", lambda v: 0 <= v < math.inf),
+    "agent.epsilon": (False, "in [0, 1]", lambda v: 0 <= v <= 1),
+    "agent.target_update_every": (True, ">= 1", lambda v: v >= 1),
+    "agent.policy_delay": (True, ">= 1", lambda v: v >= 1),
+    "agent.policy_noise": (False, ">= 0", lambda v: 0 <= v < math.inf),
+    "agent.noise_clip": (False, ">= 0", lambda v: 0 <= v < math.inf),
+    "agent.norm_eps": (False, ">= 0", lambda v: 0 <= v < math.inf),
+    "agent.norm_std_min": (False, ">= 0", lambda v: 0 <= v < math.inf),
+}
+_NULLABLE = ("torch_threads", "train.buffer_size", "agent.grad_clip")
+_FLAGS = (
+    "train.parallel",
+    "train.mep",
+    "train.replay_on_device",
+    "train.checkpoint_replay",
+    "train.progress",
+    "train.timing",
+    "agent.layer_norm",
+    "agent.clip_target",
+    "env.terminate_on_success",
+    "env.batched",
+)
+# what train.py can return to a sweeper (its run summary's keys)
+OBJECTIVES = ("test_success", "best_test_success", "mean_test_success")
+_ABSENT = object()
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Checks the type and range of every numeric setting, the flags, the network widths and the objective,
+    and that the budget stores an episode per training env; raises a one-line :class:`ConfigError` naming
+    the first bad value. Integral floats (``train.total_steps=1e6``) are accepted and stored as integers.
+    """
+    for key, (integer, words, within) in _NUMBERS.items():
+        value = OmegaConf.select(cfg, key, default=_ABSENT)
+        if value is _ABSENT or (value is None and key in _NULLABLE):
+            continue
+        if integer and isinstance(value, float) and value.is_integer():
+            value = int(value)
+            OmegaConf.update(cfg, key, value)
+        number = isinstance(value, int) if integer else isinstance(value, int | float)
+        if isinstance(value, bool) or not number or not within(value):  # (NaN fails every range)
+            null = " or null" if key in _NULLABLE else ""
+            raise ConfigError(
+                f"{key}={value!r}: must be {'an integer' if integer else 'a number'} {words}{null}"
+            )
+    for key in _FLAGS:
+        value = OmegaConf.select(cfg, key, default=False)
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}={value!r}: must be true or false")
+    hidden = cfg.agent.hidden
+    widths = OmegaConf.to_container(hidden) if OmegaConf.is_list(hidden) else None
+    if not widths or not all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths):
+        raise ConfigError(
+            f"agent.hidden={widths or hidden!r}: must be a list of layer widths >= 1, e.g. [256,256]"
+        )
+    objective = cfg.train.get("objective", "test_success")
+    if objective not in OBJECTIVES:
+        raise ConfigError(f"train.objective={objective!r}: choose one of {', '.join(OBJECTIVES)}")
+    train, episodes = cfg.train, cfg.train.num_envs * cfg.env.max_episode_steps
+    if train.total_steps < episodes:
+        raise ConfigError(
+            f"train.total_steps={train.total_steps} is less than one episode per training env "
+            f"(train.num_envs={train.num_envs} x env.max_episode_steps={cfg.env.max_episode_steps} = "
+            f"{episodes}): nothing would be stored"
+        )
+    if train.buffer_size is not None and train.buffer_size < episodes:
+        raise ConfigError(
+            f"train.buffer_size={train.buffer_size}: less than one episode per training env ({episodes})"
+        )
+
+
 def replay_capacity(cfg: DictConfig) -> int:
     """``train.buffer_size``, or (null) room for the whole run: the paper's buffer is unbounded."""
     if cfg.train.buffer_size:
@@ -256,15 +354,22 @@ def make_collector(cfg: DictConfig, env: EnvBase, policy, collected: int = 0) ->
     )
 
 
-def make_logger(cfg: DictConfig, run_dir: Path) -> Logger:
+def make_logger(cfg: DictConfig, run_dir: Path, step: int = 0) -> Logger:
+    """The run's logger, continuing its logs at env step ``step`` (the checkpoint's; 0 for a fresh run): CSV
+    rows written after it, by a run killed before its next checkpoint, are dropped first so that no step is
+    logged twice."""
     backend = cfg.logger.backend
     kwargs: dict[str, Any] = {}
     if backend == "wandb":
         kwargs["wandb_kwargs"] = dict(cfg.logger.get("wandb_kwargs") or {})
     try:
+        if backend == "csv":
+            truncate_scalar_logs(Path(run_dir) / "logs", step)
         return get_logger(backend, logger_name=str(run_dir), experiment_name="logs", **kwargs)
     except ImportError as err:
         raise ConfigError(f"logger={backend} needs its package ({err}): pip install '.[{backend}]'") from None
+    except OSError as err:
+        raise ConfigError(f"cannot write the logs under {run_dir}: {err.strerror or err}") from None
 
 
 def make_timer(cfg: DictConfig, train_env: EnvBase, env_steps: int = 0) -> PhaseTimer:
@@ -273,9 +378,6 @@ def make_timer(cfg: DictConfig, train_env: EnvBase, env_steps: int = 0) -> Phase
     transform = train_env.transform
     transforms = list(transform) if isinstance(transform, Compose) else [transform]
     select = next(t for t in transforms if isinstance(t, GoalSelectionTransform))
-    return PhaseTimer(
-        enabled=bool(cfg.train.get("timing", False)),
-        device=cfg.device,
-        nested={"selection": ("env", lambda: select.select_seconds)},
-        env_steps=env_steps,
-    )
+    timer = PhaseTimer(enabled=bool(cfg.train.get("timing", False)), device=cfg.device, env_steps=env_steps)
+    timer.time_calls(select.selector, "select", "selection", inside="env")  # resets run in the collector
+    return timer

@@ -1,16 +1,22 @@
-"""Run bookkeeping for ``train.py``: counters, cadences and running episode statistics."""
+"""Run bookkeeping for ``train.py``: counters, cadences, running episode statistics, and logs that agree
+with the checkpoint."""
 
 from __future__ import annotations
 
+import logging
+import os
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 
 from torchrl_mega.envs.goal_env import SUCCESS_KEY
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -30,6 +36,13 @@ class Cadence:
         while self.next_at <= step:
             self.next_at += self.every
         return True
+
+    def reschedule(self, every: int, step: int) -> None:
+        """A new period from ``step`` on (e.g. set on resume): next due at the first multiple of ``every``
+        after ``step``; an unchanged period keeps its phase."""
+        if every != self.every:
+            self.every = every
+            self.next_at = (step // every + 1) * every if every > 0 else 0
 
 
 @dataclass
@@ -68,6 +81,23 @@ class RunProgress:
         """Mean test success over all evaluations so far: the area under the learning curve, which rewards
         converging fast (what the appendix's searches select for)."""
         return self.test_success_sum / self.evaluations if self.evaluations else float("nan")
+
+    def reschedule(self, eval_every: int, log_every: int, checkpoint_every: int) -> None:
+        """Sets new cadence periods from the current step on (a resumed run's config may change them)."""
+        self.eval_cadence.reschedule(eval_every, self.env_steps)
+        self.log_cadence.reschedule(log_every, self.env_steps)
+        self.checkpoint_cadence.reschedule(checkpoint_every, self.env_steps)
+
+    def summary(self) -> dict[str, float]:
+        """What ``train.py`` reports and returns to sweepers."""
+        return {
+            "env_steps": self.env_steps,
+            "optim_steps": self.optim_steps,
+            "episodes": self.episodes,
+            "test_success": self.last_test_success,
+            "best_test_success": self.best_test_success,
+            "mean_test_success": self.mean_test_success,
+        }
 
     def state_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -128,3 +158,39 @@ class MetricMeans:
         out = {k: float(v) / self._counts[k] for k, v in self._sums.items()}
         self._sums, self._counts = {}, {}
         return out
+
+
+def truncate_scalar_logs(log_dir: str | Path, step: int) -> int:
+    """Drops every row after env step ``step`` from the CSV scalars under ``log_dir`` and returns how many.
+
+    A run continuing from the checkpoint of ``step`` logs those steps again: rows beyond it were written by
+    a run killed before its next checkpoint (or, for ``step=0``, by one that never made a checkpoint). A
+    last row cut short by the kill goes too. Files are rewritten aside and swapped in, so that a kill during
+    this leaves either version.
+    """
+    dropped = 0
+    for path in sorted(Path(log_dir, "scalars").glob("*.csv")):
+        lines = path.read_text().splitlines(keepends=True)
+        kept = [line for line in lines if _row_step(line) is not None and _row_step(line) <= step]
+        if len(kept) == len(lines):
+            continue
+        dropped += len(lines) - len(kept)
+        if kept:
+            tmp = path.with_name(path.name + ".tmp")
+            tmp.write_text("".join(kept))
+            os.replace(tmp, path)
+        else:
+            path.unlink()
+    if dropped:
+        log.warning("%s: dropped %d log rows written after env step %d", log_dir, dropped, step)
+    return dropped
+
+
+def _row_step(line: str) -> int | None:
+    """The env step of a complete ``step,value`` row, else ``None``."""
+    if not line.endswith("\n"):
+        return None
+    try:
+        return int(line.split(",", 1)[0])
+    except ValueError:
+        return None

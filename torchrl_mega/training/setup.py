@@ -1,46 +1,87 @@
-"""Run set-up: seeding, threads, and what ``resume=`` means."""
+"""Run set-up: seeding, threads, the checks a run directory needs, and what ``resume=`` means."""
 
 from __future__ import annotations
 
 import random
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_mega.agent import GoalConditionedAgent
 from torchrl_mega.training.checkpoint import find_checkpoint
-from torchrl_mega.training.factories import ConfigError, replay_capacity
+from torchrl_mega.training.factories import ConfigError, replay_capacity, validate_config
+from torchrl_mega.training.guard import holds_checkpoint, requeued, run_dir_problem
+from torchrl_mega.training.progress import RunProgress
 
-# what train.py can return to a sweeper (its run summary's keys)
-OBJECTIVES = ("test_success", "best_test_success", "mean_test_success")
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+# What a resuming command may change: the budget, what is evaluated, logged and saved and how often, the
+# threads, and the remedies for a diverging run. The rest (env, networks, seed, selector, relabeling...)
+# would make the checkpoint and the config disagree.
+RESUMABLE = (
+    "train.total_steps",
+    "train.eval_every",
+    "train.eval_episodes",
+    "train.eval_envs",
+    "train.log_every",
+    "train.checkpoint_every",
+    "train.checkpoint_replay",
+    "train.progress",
+    "train.timing",
+    "train.objective",
+    "agent.lr",
+    "agent.grad_clip",
+    "torch_threads",
+)
+_ABSENT = "<not set>"
+
+
+class RunFinished(Exception):
+    """``resume=`` of a run that has made its ``train.total_steps``: nothing to do."""
+
+    def __init__(self, message: str, summary: dict[str, float]) -> None:
+        super().__init__(message)
+        self.summary = summary
 
 
 def setup_run(
-    cfg: DictConfig, output_dir: Path, overrides: list[str] | None = None
+    cfg: DictConfig, output_dir: Path, overrides: Sequence[str] | None = None, *, conf_dir: Path = CONF_DIR
 ) -> tuple[DictConfig, Path, Path | None]:
     """Returns ``(config, run directory, checkpoint to resume or None)`` and seeds everything.
 
-    With ``resume=<run dir>`` the run continues in its own directory with the configuration it was started
-    with (stored in its checkpoint); other overrides of the resuming command are ignored,
-    except an explicit ``train.total_steps=...`` (e.g. to train longer).
+    With ``resume=<run dir>`` the run continues in its own directory with the configuration stored in its
+    checkpoint; the command's overrides of :data:`RESUMABLE` keys apply, any other override must agree with
+    the run (see :func:`resume_config`). A fresh run refuses a directory that holds a checkpoint, except as
+    a requeued SLURM job, which continues it. Every numeric setting is checked (:func:`validate_config`).
+
+    Raises:
+        ConfigError: a bad value, an override that cannot change on resume, a directory in use.
+        RunFinished: ``resume=`` of a finished run (with its summary).
     """
-    resume_from = None
     run_dir = Path(output_dir)
+    if not cfg.get("resume") and requeued() and holds_checkpoint(run_dir):
+        cfg.resume = str(run_dir)  # the same command again, after a preemption: continue
+    resume_from = None
     if cfg.get("resume"):
         run_dir = Path(str(cfg.resume)).expanduser().resolve()
         resume_from = find_checkpoint(run_dir)
-        total = cfg.train.total_steps
-        # the checkpoint holds the resolved configuration the run was built with (buffer size included)
-        cfg = OmegaConf.create(torch.load(resume_from / "state.pt", weights_only=False)["config"])
-        if any(o.startswith("train.total_steps=") for o in overrides or []):
-            cfg.train.total_steps = total
-        cfg.resume = str(run_dir)
-    else:  # fix the capacity in the config the checkpoints store, so a resume with more steps keeps it
+        if problem := run_dir_problem(run_dir, fresh=False):
+            raise ConfigError(problem)
+        # (find_checkpoint verified it; train() loads all of it)
+        state = torch.load(resume_from / "state.pt", weights_only=False, map_location="cpu")
+        cfg = resume_config(cfg, state, overrides or [], run_dir, conf_dir=conf_dir)
+    else:
+        if problem := run_dir_problem(run_dir, fresh=True):
+            raise ConfigError(problem)
+        validate_config(cfg)
+        # fix the capacity in the config the checkpoints store, so a resume with more steps keeps it
         cfg.train.buffer_size = replay_capacity(cfg)
-    objective = cfg.train.get("objective", "test_success")
-    if objective not in OBJECTIVES:
-        raise ConfigError(f"train.objective={objective!r}: choose one of {', '.join(OBJECTIVES)}")
     if cfg.get("torch_threads"):
         torch.set_num_threads(int(cfg.torch_threads))
     random.seed(cfg.seed)
@@ -49,3 +90,124 @@ def setup_run(
     if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device} but no CUDA device is visible: use device=cpu")
     return cfg, run_dir, resume_from
+
+
+def resume_config(
+    cfg: DictConfig,
+    state: dict[str, Any],
+    overrides: Sequence[str],
+    run_dir: Path,
+    *,
+    conf_dir: Path = CONF_DIR,
+) -> DictConfig:
+    """The configuration a resumed run continues with: the checkpoint's, with the command's changes.
+
+    ``cfg`` is what the resuming command composes. A ``key=value`` override of a :data:`RESUMABLE` key
+    applies. Every other override must agree with the run, so that the original command may be repeated
+    (a requeued job does): other ``key=value`` overrides must give the run's value, a group choice with a
+    name (``env=``, ``agent=``, ``selector=``, ``density=``, ``logger=``) must be the run's, and one without
+    (``ablation=``, ``+experiment=``) must change nothing that differs from the run. Anything else is refused
+    in one line that lists each difference.
+    """
+    saved = OmegaConf.create(state["config"])
+    changes, refused = {}, []
+    for key, new, explicit in _requested(cfg, overrides, conf_dir):
+        old = _value(saved, key)
+        if old == new or (key == "train.buffer_size" and new is None):  # null: the run's own capacity
+            continue
+        if explicit and key in RESUMABLE:
+            changes[key] = new
+        else:
+            refused.append(f"{key}={_show(new)} (the run has {_show(old)})")
+    if refused:
+        raise ConfigError(
+            f"resume={run_dir}: {', '.join(dict.fromkeys(refused))}: cannot change when resuming; "
+            f"only {', '.join(RESUMABLE)} can"
+        )
+    for key, value in changes.items():
+        OmegaConf.update(saved, key, value, force_add=True)
+    validate_config(saved)
+    saved.resume = str(run_dir)
+
+    progress = RunProgress()
+    progress.load_state_dict(state["progress"])
+    done, total = progress.env_steps, int(saved.train.total_steps)
+    planned = int(state["config"]["train"]["total_steps"])  # the checkpoint's budget
+    if done >= planned and total <= done:  # its final checkpoint, and no more steps asked for
+        raise RunFinished(
+            f"{run_dir} is finished: {done} env steps (train.total_steps={planned}), test success "
+            f"{progress.last_test_success:.2f} (best {progress.best_test_success:.2f}); to train it longer: "
+            f"python train.py resume={run_dir} train.total_steps=<more than {done}>",
+            progress.summary(),
+        )
+    if total <= done:
+        raise ConfigError(
+            f"resume={run_dir}: train.total_steps={total}, but the run is at env step {done} already"
+        )
+    return saved
+
+
+def apply_resume_changes(cfg: DictConfig, *, agent: GoalConditionedAgent, progress: RunProgress) -> None:
+    """Applies what a resumed run's config may have changed to the restored state: the optimisers'
+    learning rate (their state restores the old one) and the cadences' periods."""
+    for optim in (agent.actor_optim, agent.critic_optim):
+        for group in optim.param_groups:
+            group["lr"] = float(cfg.agent.lr)
+    progress.reschedule(cfg.train.eval_every, cfg.train.log_every, cfg.train.checkpoint_every)
+
+
+def _requested(cfg: DictConfig, overrides: Sequence[str], conf_dir: Path) -> list[tuple[str, Any, bool]]:
+    """``(key, the value the command composes, set by a key=value override?)`` for every key a command's
+    overrides speak for (``resume=`` and Hydra's own settings aside): see :func:`resume_config`."""
+    parsed = [(raw, OverridesParser.create().parse_override(raw)) for raw in overrides]
+    parsed = [(raw, o) for raw, o in parsed if not o.is_hydra_override() and o.key_or_group != "resume"]
+    explicit = {o.key_or_group for _, o in parsed if not (conf_dir / o.key_or_group).is_dir()}
+    requested = [(key, _value(cfg, key), True) for key in sorted(explicit)]
+    for raw, override in parsed:
+        group = override.key_or_group
+        if group in explicit:
+            continue
+        names = [k for k in (f"{group}.name", f"{group}.backend") if _value(cfg, k) != _ABSENT]
+        if names:  # the group's own name says which option the run used
+            requested.append((names[0], _value(cfg, names[0]), False))
+            continue
+        # a global preset: what it changes in this command, the other overrides alike
+        without = _leaves(_compose([o for o in overrides if o != raw], conf_dir))
+        for key, value in _leaves(cfg).items():
+            if without.get(key, _ABSENT) != value and not any(
+                key == e or key.startswith(f"{e}.") for e in explicit
+            ):
+                requested.append((key, value, False))
+    return requested
+
+
+def _compose(overrides: Sequence[str], conf_dir: Path) -> DictConfig:
+    overrides = list(overrides)
+    if GlobalHydra.instance().is_initialized():  # inside train.py's Hydra app (or a test's compose)
+        return compose("config", overrides=overrides)
+    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
+        return compose("config", overrides=overrides)
+
+
+def _leaves(cfg: DictConfig) -> dict[str, Any]:
+    """``dotted key -> value`` of every leaf (lists are leaves), interpolations resolved."""
+    out: dict[str, Any] = {}
+
+    def walk(node: Any, prefix: str) -> None:
+        if isinstance(node, dict) and node:
+            for k, v in node.items():
+                walk(v, f"{prefix}{k}.")
+        else:
+            out[prefix[:-1]] = node
+
+    walk(OmegaConf.to_container(cfg, resolve=True), "")
+    return out
+
+
+def _value(cfg: DictConfig, key: str) -> Any:
+    value = OmegaConf.select(cfg, key, default=_ABSENT)
+    return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+
+
+def _show(value: Any) -> str:
+    return value if value == _ABSENT else repr(value) if isinstance(value, str) else str(value)

@@ -1,0 +1,98 @@
+"""Logs agree with the checkpoint: no step logged twice, no second run appending to a run's logs."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from tests.training.conftest import CONF
+from torchrl_mega.training import (
+    ConfigError,
+    RunGuard,
+    make_logger,
+    save_checkpoint,
+    setup_run,
+    truncate_scalar_logs,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = [
+    "env=pointmaze",
+    "agent.hidden=[16,16]",
+    "train.total_steps=400",
+    "train.random_steps=200",
+    "train.min_buffer=200",
+    "train.batch_size=32",
+    "train.eval_every=200",
+    "train.eval_episodes=2",
+    "train.eval_envs=2",
+    "train.log_every=100",
+    "train.checkpoint_every=200",
+    "train.checkpoint_replay=false",
+    "train.progress=false",
+    "torch_threads=1",
+]
+
+
+def _compose(overrides):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose("config", overrides=overrides)
+
+
+def _steps(path: Path) -> list[int]:
+    return [int(line.split(",")[0]) for line in path.read_text().splitlines()]
+
+
+def test_truncation_drops_rows_after_the_step_and_a_cut_off_row(tmp_path):
+    scalars = tmp_path / "logs" / "scalars"
+    scalars.mkdir(parents=True)
+    (scalars / "a.csv").write_text("100,0.5\n200,0.25\n300,0.125\n400,0.")  # killed mid-row
+    (scalars / "b.csv").write_text("300,1.0\n")
+    (scalars / "c.csv").write_text("100,1.0\n")
+    assert truncate_scalar_logs(tmp_path / "logs", 200) == 3
+    assert (scalars / "a.csv").read_text() == "100,0.5\n200,0.25\n"
+    assert not (scalars / "b.csv").exists()  # nothing left: gone, as if never logged
+    assert (scalars / "c.csv").read_text() == "100,1.0\n"
+    assert sorted(p.name for p in scalars.iterdir()) == ["a.csv", "c.csv"]  # no temporary files left
+
+
+def test_logger_of_a_resumed_run_starts_after_the_checkpoint(tmp_path):
+    cfg = _compose(TINY)
+    make_logger(cfg, tmp_path).log_scalar("x", 1.0, step=100)
+    make_logger(cfg, tmp_path).log_scalar("x", 2.0, step=200)  # (no checkpoint yet: a run at step 0 ...)
+    make_logger(cfg, tmp_path, step=100).log_scalar("x", 3.0, step=200)  # resumed at 100: 200 again
+    assert (tmp_path / "logs" / "scalars" / "x.csv").read_text() == "200,3.0\n"  # ... started the logs anew
+
+
+def test_fresh_run_into_a_run_directory_is_refused(tmp_path):
+    save_checkpoint(tmp_path, {"config": {}})
+    with pytest.raises(
+        ConfigError, match=f"holds the checkpoint of an earlier run: continue it with resume={tmp_path}"
+    ):
+        setup_run(_compose(TINY), tmp_path, TINY)
+
+
+def test_second_process_on_a_run_directory_is_refused(tmp_path):
+    with RunGuard(tmp_path):
+        with pytest.raises(ConfigError, match=r"is in use by another run \(pid \d+\)"):
+            with RunGuard(tmp_path):
+                pass
+        with pytest.raises(ConfigError, match="is in use by another run"):
+            setup_run(_compose(TINY), tmp_path, TINY)
+    with RunGuard(tmp_path):  # released on exit
+        pass
+
+
+def test_final_evaluation_is_logged_once(tmp_path):
+    # total_steps a multiple of eval_every: the loop's evaluation at the last step is the final one
+    spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    cfg, run_dir, _ = setup_run(_compose(TINY), tmp_path / "run", TINY)
+    module.train(cfg, run_dir)
+    scalars = run_dir / "logs" / "scalars"
+    assert _steps(scalars / "test_success.csv") == [200, 400]
+    for path in scalars.glob("*.csv"):
+        steps = _steps(path)
+        assert steps == sorted(set(steps)), path.name
