@@ -43,6 +43,7 @@ PRESETS = {
     "cpu_pointmaze": ("pointmaze", "env", "kde", {}),
     "cpu_fetch_push": ("fetch_push", "env", "kde", {}),
     "cpu_pointmaze_long": ("pointmaze", "env", "kde", {}),
+    "cpu_pointmaze_solve": ("pointmaze", "env", "kde", {}),
     "cpu_selectors_pointmaze": ("pointmaze", "env", "kde", {"selector": 5, "seed": 3}),
     "cpu_ablation_pointmaze": ("pointmaze", "mega", "kde", {"ablation": 4, "seed": 3}),
     "cpu_density_pointmaze": ("pointmaze", "mega", "kde", {"density": 3, "seed": 3}),
