@@ -84,7 +84,10 @@ def test_preset_composes(preset):
     if preset.startswith("paper_"):  # the paper's agent and budget
         assert list(cfg.agent.hidden) == [512, 512, 512] and cfg.train.batch_size == 2000
         assert cfg.train.total_steps >= 1_000_000
-    if preset.startswith("cpu_") and preset != "cpu_fetch_push":
+    if preset == "cpu_pointmaze_solve":  # the headline study: a larger learning budget, 1M steps
+        assert list(cfg.agent.hidden) == [256, 256] and cfg.train.batch_size == 512
+        assert (cfg.train.optimize_every, cfg.train.total_steps, cfg.env.name) == (2, 1_000_000, "pointmaze")
+    elif preset.startswith("cpu_") and preset != "cpu_fetch_push":
         assert list(cfg.agent.hidden) == [128, 128] and cfg.train.batch_size == 256
         assert cfg.train.total_steps == (400_000 if preset.endswith("_long") else 150_000)
 
