@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import subprocess
 import sys
 import tempfile
@@ -38,14 +39,16 @@ def run_breakdown(
     threads: int | None = None,
     overrides: list[str] | None = None,
     timeout: float | None = None,
+    root: Path | None = None,
 ) -> dict[str, float]:
     """Runs the measurement; returns ``{"steps_per_s", "ms_per_step", phase: share}`` over the measured
-    intervals (weighted by their wall time)."""
+    intervals (weighted by their wall time). ``root``: another checkout whose ``train.py`` (and package) to
+    measure, e.g. an older commit for a before / after table."""
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
         args = [
             sys.executable,
-            str(ROOT / "train.py"),
+            str((root or ROOT) / "train.py"),
             f"+experiment={preset}",
             f"device={device}",
             f"train.total_steps={warmup + steps}",
@@ -62,7 +65,10 @@ def run_breakdown(
             f"hydra.run.dir={run_dir}",
         ]
         start = time.perf_counter()
-        proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=tmp)
+        env = None
+        if root is not None:  # that checkout's package, not the installed one
+            env = {**os.environ, "PYTHONPATH": str(root)}
+        proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=tmp, env=env)
         if proc.returncode != 0:
             raise RuntimeError(f"train.py failed:\n{proc.stderr[-3000:]}")
         wall = time.perf_counter() - start

@@ -1,7 +1,7 @@
 """How close is a training step to the cost of its optimisation step? The floor, our update, train.py's step.
 
     python benchmarks/step_vs_floor.py [--device cpu|cuda] [--steps 15000] [--threads 1] \
-        [--setting issue|paper_pointmaze|paper_fetch_stack2] [--cpu-preset]
+        [--setting issue|paper_pointmaze|paper_fetch_stack2] [--cpu-preset] [--before OLD_CHECKOUT]
 
 In one process, at one setting (default ``issue``: PointMaze, MEGA with KDE refits every optimisation step,
 2 x 256 networks, batch 512, 1 env, one optimisation step per env step):
@@ -204,6 +204,12 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=200, help="timed updates for (a) and (b)")
     parser.add_argument("--cpu-preset", action="store_true", help="also break down cpu_pointmaze")
     parser.add_argument("--timeout", type=float, default=None, help="seconds for each train.py run")
+    parser.add_argument(
+        "--before",
+        type=Path,
+        default=None,
+        help="another checkout (e.g. an older commit) to measure (c) in too",
+    )
     args = parser.parse_args()
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         sys.exit("error: no CUDA device is visible: run this on a GPU machine (or pass --device cpu)")
@@ -211,28 +217,38 @@ def main() -> None:
     floor, ours = measure_updates(args.setting, args.device, args.repeats)
     overrides = SETTINGS[args.setting][0]
     preset = overrides[0].split("=", 1)[1]
-    step = run_breakdown(
-        preset,
-        args.steps,
-        device=args.device,
-        threads=args.threads,
-        overrides=overrides[1:],
-        interval=max(500, args.steps // 10),
-        timeout=args.timeout,
-    )
+    roots = {"now": None, **({"before": args.before.resolve()} if args.before else {})}
+    steps, cpus = {}, {}
+    for name, root in roots.items():
+        steps[name] = run_breakdown(
+            preset,
+            args.steps,
+            device=args.device,
+            threads=args.threads,
+            overrides=overrides[1:],
+            interval=max(500, args.steps // 10),
+            timeout=args.timeout,
+            root=root,
+        )
+        if args.cpu_preset:
+            cpus[name] = run_breakdown(
+                "cpu_pointmaze", args.steps, threads=args.threads, timeout=args.timeout, root=root
+            )
     print(
         f"setting {args.setting} on {args.device}, {args.threads} torch thread(s), torch {torch.__version__}"
     )
     print("| | ms | ratio to (a) |\n|---|---|---|")
     print(f"| (a) floor: bare PyTorch update | {floor:.2f} | 1.00 |")
     print(f"| (b) GoalConditionedAgent.update | {ours:.2f} | {ours / floor:.2f} |")
-    print(f"| (c) train.py per env step | {step['ms_per_step']:.2f} | {step['ms_per_step'] / floor:.2f} |")
-    print("\n(c)'s phases: " + ", ".join(f"{p} {100 * step[p]:.1f}%" for p in PHASES))
-    if args.cpu_preset:
-        cpu = run_breakdown("cpu_pointmaze", args.steps, threads=args.threads, timeout=args.timeout)
+    for name, step in steps.items():
+        label = "(c) train.py per env step" + ("" if name == "now" else f", {name} ({args.before})")
+        print(f"| {label} | {step['ms_per_step']:.2f} | {step['ms_per_step'] / floor:.2f} |")
+    for name, step in steps.items():
+        print(f"\n(c) {name}, phases: " + ", ".join(f"{p} {100 * step[p]:.1f}%" for p in PHASES))
+    for name, cpu in cpus.items():
         print(
-            f"\ncpu_pointmaze: {cpu['ms_per_step']:.2f} ms per env step; everything but the optimisation "
-            f"step {100 * (1 - cpu['optimisation']):.1f}% ("
+            f"\ncpu_pointmaze ({name}): {cpu['ms_per_step']:.2f} ms per env step; everything but the "
+            f"optimisation step {100 * (1 - cpu['optimisation']):.1f}% ("
             + ", ".join(f"{p} {100 * cpu[p]:.1f}%" for p in PHASES)
             + ")"
         )
