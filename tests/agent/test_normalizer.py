@@ -63,3 +63,61 @@ def test_std_floor_keeps_a_constant_coordinate_from_blowing_up():
     assert floored(query)[0, 1] == pytest.approx(-0.02, rel=1e-2)
     # a coordinate whose std is above the floor is untouched
     assert floored(query)[0, 0] == pytest.approx(bare(query)[0, 0].item())
+
+
+def test_a_checkpoint_of_the_first_format_loads_and_is_written_alike():
+    # The first versions kept count/mean/m2 as plain float64 tensors and saved them in this payload.
+    data = np.random.default_rng(0).normal([1.0, -3.0, 0.5], [2.0, 30.0, 1e-3], size=(185, 3)).clip(-200, 200)
+    payload = {
+        "count": torch.tensor(185.0, dtype=torch.float64),
+        "mean": torch.from_numpy(data.mean(0)),
+        "m2": torch.from_numpy(((data - data.mean(0)) ** 2).sum(0)),
+    }
+    actor, _, norm = make_actor_critic(2, 1, 1, 1.0, hidden=(8,))
+    state = actor.state_dict()
+    assert set(state["module.normalizer._extra_state"]) == {"count", "mean", "m2"}
+    state["module.normalizer._extra_state"] = payload
+    actor.load_state_dict(state)
+    assert int(norm.count) == 185 and norm.mean.dtype == norm.m2.dtype == torch.float64
+    assert torch.equal(norm.mean, payload["mean"]) and torch.equal(norm.m2, payload["m2"])
+    x = np.array([[0.0, 250.0, 0.5], [3.0, -40.0, 0.4999]], dtype=np.float32).astype(np.float64)
+    std = np.sqrt(data.var(0) + 1e-8)
+    expected = np.clip((np.clip(x, -200, 200) - data.mean(0)) / std, -5, 5)
+    np.testing.assert_allclose(norm(torch.from_numpy(x).float()).numpy(), expected, rtol=1e-5, atol=1e-5)
+    written = norm.get_extra_state()  # the same keys and dtypes, so older code reads it back
+    assert {k: (v.dtype, v.shape) for k, v in written.items()} == {
+        k: (v.dtype, v.shape) for k, v in payload.items()
+    }
+    assert all(torch.equal(written[k], payload[k]) for k in payload)
+
+
+def test_shares_the_running_statistics_class_of_the_density_models():
+    from torchrl_mega.density import FlowDensity, RNDDensity
+    from torchrl_mega.density import RunningMeanStd as DensityRunningMeanStd
+    from torchrl_mega.stats import RunningMeanStd
+
+    assert DensityRunningMeanStd is RunningMeanStd
+    norm = ObsGoalNormalizer(2)
+    assert isinstance(norm._stats, RunningMeanStd)
+    assert isinstance(FlowDensity(2, hidden_features=(8,)).input_stats, RunningMeanStd)
+    assert isinstance(RNDDensity(2).input_stats, RunningMeanStd)
+    # float64 statistics and an exact count whatever dtype or device the networks move to
+    norm.update(torch.randn(7, 2))
+    norm.half().to("cpu")
+    assert norm.mean.dtype == norm.m2.dtype == torch.float64 and norm.count.dtype == torch.int64
+    assert int(norm.count) == 7
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_update_on_cuda_does_not_synchronise():
+    norm = ObsGoalNormalizer(3, std_min=0.01).to("cuda")
+    x = torch.randn(64, 3, device="cuda")
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        norm.update(x)
+        norm.update(x[:0])
+        y = norm(x)
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    assert y.device.type == "cuda" and int(norm.count) == 64

@@ -1,6 +1,7 @@
-"""The appendix D.6 toy (``torchrl_mega.selection.toy``) and its benchmark script (Figures 14 and 15)."""
+"""The appendix D.6 toy and its benchmark script ``benchmarks/toy_entropy_gain.py`` (Figures 14 and 15)."""
 
 import csv
+import doctest
 import importlib.util
 import math
 from pathlib import Path
@@ -11,13 +12,6 @@ import torch
 import torch.nn.functional as F
 
 from torchrl_mega.selection.entropy import discrete_entropy, discrete_entropy_gain_scores, toy_conditional
-from torchrl_mega.selection.toy import (
-    POLICIES,
-    batched_entropy_gain_scores,
-    behaviour_weights,
-    select_behaviour_goals,
-    simulate,
-)
 
 BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 
@@ -28,6 +22,10 @@ def load_script(name: str = "toy_entropy_gain"):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+toy = load_script()  # the toy MDP and its policies live in the study's script
+POLICIES = toy.POLICIES
 
 
 def q_by_hand(num_goals):
@@ -79,7 +77,7 @@ def test_eg_choice_is_the_argmax_of_the_exact_eq9_scores(counts):
     expected = int(np.argmax(scores))
     assert np.sum(np.isclose(scores, scores[expected], rtol=0, atol=1e-12)) == 1  # a unique argmax
     batch = torch.tensor([counts] * 32, dtype=torch.float64)
-    chosen = select_behaviour_goals(
+    chosen = toy.select_behaviour_goals(
         "eg", batch, toy_conditional(len(counts)), torch.Generator().manual_seed(0)
     )
     assert chosen.tolist() == [expected] * 32
@@ -88,8 +86,8 @@ def test_eg_choice_is_the_argmax_of_the_exact_eq9_scores(counts):
 def test_eg_breaks_mirror_ties_uniformly():
     counts = torch.tensor([[0, 0, 1, 2, 1, 0, 0]] * 4000, dtype=torch.float64)
     q = toy_conditional(7)
-    assert behaviour_weights("eg", counts[:1], q).tolist() == [[0, 0, 1, 0, 1, 0, 0]]
-    chosen = select_behaviour_goals("eg", counts, q, torch.Generator().manual_seed(0))
+    assert toy.behaviour_weights("eg", counts[:1], q).tolist() == [[0, 0, 1, 0, 1, 0, 0]]
+    chosen = toy.select_behaviour_goals("eg", counts, q, torch.Generator().manual_seed(0))
     assert set(chosen.tolist()) == {2, 4}
     assert abs(float((chosen == 2).double().mean()) - 0.5) < 0.05  # 4000 draws: std of the share 0.008
 
@@ -97,17 +95,17 @@ def test_eg_breaks_mirror_ties_uniformly():
 def test_the_other_policies_weights_on_a_hand_buffer():
     counts = torch.tensor([[0, 2, 1, 5, 1, 0, 0]], dtype=torch.float64)
     q = toy_conditional(7)
-    assert behaviour_weights("achieved", counts, q).tolist() == [[0, 2, 1, 5, 1, 0, 0]]
-    assert behaviour_weights("diverse", counts, q).tolist() == [[0, 1, 1, 1, 1, 0, 0]]
-    assert behaviour_weights("mega", counts, q).tolist() == [[0, 0, 1, 0, 1, 0, 0]]
+    assert toy.behaviour_weights("achieved", counts, q).tolist() == [[0, 2, 1, 5, 1, 0, 0]]
+    assert toy.behaviour_weights("diverse", counts, q).tolist() == [[0, 1, 1, 1, 1, 0, 0]]
+    assert toy.behaviour_weights("mega", counts, q).tolist() == [[0, 0, 1, 0, 1, 0, 0]]
     with pytest.raises(ValueError, match="unknown policy"):
-        behaviour_weights("skewfit", counts, q)
+        toy.behaviour_weights("skewfit", counts, q)
 
 
 def test_batched_scores_equal_the_single_buffer_scores():
     counts = torch.tensor(BUFFERS, dtype=torch.float64)
     q = toy_conditional(7)
-    batched = batched_entropy_gain_scores(counts, q)
+    batched = toy.batched_entropy_gain_scores(counts, q)
     for row, single in zip(batched, counts, strict=True):
         torch.testing.assert_close(row, discrete_entropy_gain_scores(single, q), rtol=1e-12, atol=1e-15)
 
@@ -115,7 +113,7 @@ def test_batched_scores_equal_the_single_buffer_scores():
 @pytest.mark.parametrize("policy", POLICIES)
 def test_simulate_follows_the_toy_dynamics(policy):
     n, iterations, trials = 6, 60, 4
-    run = simulate(policy, n, iterations, trials, torch.Generator().manual_seed(1), record_counts=True)
+    run = toy.simulate(policy, n, iterations, trials, torch.Generator().manual_seed(1), record_counts=True)
     counts = run.counts.double()
     assert counts.shape == (trials, iterations, 2 * n + 1)
     torch.testing.assert_close(counts.sum(-1), torch.arange(2.0, iterations + 2).expand(trials, -1).double())
@@ -129,15 +127,18 @@ def test_simulate_follows_the_toy_dynamics(policy):
     # a goal is reachable if a stored goal lies within 2 of it: a width-5 max-pool, zero-padded (no wrap)
     near = F.max_pool1d(stored, 5, stride=1, padding=2).reshape(previous.shape) > 0
     assert bool(near.gather(-1, added.unsqueeze(-1)).all())
-    again = simulate(policy, n, iterations, trials, torch.Generator().manual_seed(1))
+    again = toy.simulate(policy, n, iterations, trials, torch.Generator().manual_seed(1))
     assert torch.equal(again.entropy, run.entropy)
+
+
+def test_the_toy_examples_run():
+    failures, tried = doctest.testmod(toy)
+    assert failures == 0 and tried >= 4
 
 
 def test_script_outputs_and_the_papers_ordering(tmp_path, capsys):
     iterations, trials = 200, 5
-    summary = load_script().main(
-        ["--trials", str(trials), "--iterations", str(iterations), "--out", str(tmp_path)]
-    )
+    summary = toy.main(["--trials", str(trials), "--iterations", str(iterations), "--out", str(tmp_path)])
     assert "iter to 95% max H" in capsys.readouterr().out
     with (tmp_path / "toy_entropy.csv").open() as f:
         reader = csv.DictReader(f)

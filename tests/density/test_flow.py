@@ -7,7 +7,7 @@ import torch
 from tensordict import TensorDict
 
 from tests.density.mixtures import DENSE, SPARSE, dense_sparse_mixture
-from torchrl_mega.density import FlowDensity, RunningMeanStd
+from torchrl_mega.density import FlowDensity, RNDDensity, RunningMeanStd
 
 torch.set_num_threads(1)
 
@@ -59,6 +59,28 @@ def test_running_statistics_are_exact_over_all_fits():
     rms.update(seen[:10])
     rms.update(seen[10:])
     torch.testing.assert_close(rms.normalize(seen).mean(0), torch.zeros(2), rtol=0, atol=1e-5)
+
+
+@pytest.mark.parametrize("make", [lambda: FlowDensity(2, hidden_features=(16, 16)), lambda: RNDDensity(2)])
+def test_input_statistics_keep_their_checkpoint_layout(make):
+    # Checkpoints of the first versions hold the running statistics as these three buffers.
+    model = make()
+    model.fit(torch.randn(50, 2, generator=torch.Generator().manual_seed(5)))
+    state = model.state_dict()
+    layout = {k: v.dtype for k, v in state.items() if k.startswith("input_stats.")}
+    assert layout == {
+        "input_stats.count": torch.int64,
+        "input_stats.mean": torch.float32,
+        "input_stats.m2": torch.float32,
+    }
+    # statistics written in that layout load, and z-score with (x - mean) / (std + eps)
+    state["input_stats.count"] = torch.tensor(4)
+    state["input_stats.mean"] = torch.tensor([1.0, -2.0])
+    state["input_stats.m2"] = torch.tensor([16.0, 4.0])  # population std 2 and 1
+    fresh = make()
+    fresh.load_state_dict(state)
+    z = fresh.input_stats.normalize(torch.tensor([[5.0, -1.0]]))
+    torch.testing.assert_close(z, torch.tensor([[4.0 / (2.0 + 1e-4), 1.0 / (1.0 + 1e-4)]]))
 
 
 def test_state_dict_round_trip_includes_optimizer():

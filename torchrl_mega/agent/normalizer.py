@@ -7,6 +7,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from torchrl_mega.stats import RunningMeanStd
+
 
 class ObsGoalNormalizer(nn.Module):
     """Clip raw inputs, z-score them with running statistics, clip again.
@@ -15,10 +17,11 @@ class ObsGoalNormalizer(nn.Module):
     the concatenated (observation, goal) vector. Statistics change only through :meth:`update`, which the
     training loop calls on states collected while acting, never on replayed or relabeled batches.
 
-    The statistics are deliberately *not* parameters or buffers: TorchRL loss modules copy the parameters and
-    buffers of their networks into functional (and target) copies, and the target networks must read the
-    same, live statistics as the online ones. They are saved through ``get_extra_state`` (so they are in the
-    owning network's ``state_dict``) and follow ``.to(device)``.
+    The statistics (``count``, ``mean``, ``m2``: a float64 :class:`~torchrl_mega.stats.RunningMeanStd`, exact
+    over every update) are deliberately *not* parameters or buffers of this module: TorchRL loss modules copy
+    the parameters and buffers of their networks into functional (and target) copies, and the target networks
+    must read the same, live statistics as the online ones. They are saved through ``get_extra_state`` (so
+    they are in the owning network's ``state_dict``) and follow ``.to(device)``.
 
     Args:
         size: number of features.
@@ -54,35 +57,46 @@ class ObsGoalNormalizer(nn.Module):
         self.clip_norm = clip_norm
         self.eps = eps
         self.std_min = std_min
-        self.count = torch.zeros((), dtype=torch.float64)
-        self.mean = torch.zeros(size, dtype=torch.float64)
-        self.m2 = torch.zeros(size, dtype=torch.float64)
+        # Held outside the module tree (object.__setattr__ skips nn.Module's registration), so that its
+        # buffers are neither this module's buffers nor in its state_dict: see the class docstring. Only its
+        # count, mean and m2 are used; the std is this class's own (eps on the variance, std_min).
+        object.__setattr__(self, "_stats", RunningMeanStd(size, dtype=torch.float64))
         self._refresh()
 
+    @property
+    def count(self) -> torch.Tensor:
+        """Number of inputs seen (int64 scalar)."""
+        return self._stats.count
+
+    @property
+    def mean(self) -> torch.Tensor:
+        """Running mean of the clipped inputs (float64)."""
+        return self._stats.mean
+
+    @property
+    def m2(self) -> torch.Tensor:
+        """Running sum of squared deviations of the clipped inputs (float64)."""
+        return self._stats.m2
+
     def _refresh(self) -> None:
-        var = self.m2 / self.count.clamp_min(1.0) if self.count > 0 else torch.ones_like(self.m2)
-        self._mean32 = self.mean.float()
+        # float32 copies for forward; before any update the variance is taken as 1. torch.where rather
+        # than a Python test of the count, so that an update on CUDA does not synchronise.
+        stats = self._stats
+        var = torch.where(stats.count > 0, stats.var, torch.ones_like(stats.m2))
+        self._mean32 = stats.mean.float()
         std = (var + self.eps).sqrt().clamp_min(self.std_min)
         self._inv_std32 = std.reciprocal().float()
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        """Adds a batch ``[..., size]`` of raw inputs to the running statistics (Chan et al.'s merge)."""
-        x = x.reshape(-1, self.size).to(self.mean.device, torch.float64).clamp(-self.clip_raw, self.clip_raw)
-        n = x.shape[0]
-        if n == 0:
-            return
-        batch_mean = x.mean(0)
-        batch_m2 = ((x - batch_mean) ** 2).sum(0)
-        total = self.count + n
-        delta = batch_mean - self.mean
-        self.mean = self.mean + delta * (n / total)
-        self.m2 = self.m2 + batch_m2 + delta**2 * (self.count * n / total)
-        self.count = total
+        """Adds a batch ``[..., size]`` of raw inputs, clipped, to the running statistics."""
+        x = x.to(self.mean.device, torch.float64).clamp(-self.clip_raw, self.clip_raw)
+        self._stats.update(x)
         self._refresh()
 
     @property
     def std(self) -> torch.Tensor:
+        """The float32 standard deviation :meth:`forward` divides by."""
         return self._inv_std32.reciprocal()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -92,21 +106,20 @@ class ObsGoalNormalizer(nn.Module):
         )
 
     def _apply(self, fn, recurse: bool = True):
-        # Move the plain-tensor statistics with the module; keep them float64 whatever dtype is asked for.
-        for name in ("count", "mean", "m2"):
-            t = getattr(self, name)
-            setattr(self, name, fn(t).to(torch.float64) if t.is_floating_point() else fn(t))
+        # Move the statistics with the module; keep them float64 whatever dtype is asked for.
+        self._stats._apply(lambda t: fn(t).to(torch.float64) if t.is_floating_point() else fn(t))
         self._refresh()
         return super()._apply(fn, recurse)
 
     def get_extra_state(self) -> dict[str, Any]:
-        return {"count": self.count.clone(), "mean": self.mean.clone(), "m2": self.m2.clone()}
+        # The payload of the first versions, count as a float64 scalar: either version reads the other's.
+        return {"count": self.count.to(torch.float64), "mean": self.mean.clone(), "m2": self.m2.clone()}
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
-        device = self.mean.device
-        self.count = state["count"].to(device, torch.float64)
-        self.mean = state["mean"].to(device, torch.float64)
-        self.m2 = state["m2"].to(device, torch.float64)
+        count = state["count"]
+        self.count.copy_(count.round() if count.is_floating_point() else count)
+        self.mean.copy_(state["mean"])
+        self.m2.copy_(state["m2"])
         self._refresh()
 
     def extra_repr(self) -> str:

@@ -20,6 +20,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
+from torchrl_mega.stats import RunningMeanStd
+
 __all__ = ["DensityModel", "OnlineDensityModel", "RunningMeanStd"]
 
 
@@ -197,61 +199,6 @@ class DensityModel(TensorDictModuleBase):
         super()._load_from_state_dict(
             state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
         )
-
-
-class RunningMeanStd(torch.nn.Module):
-    """Running mean and standard deviation of a stream of ``[N, D]`` batches, as state-dict buffers.
-
-    Statistics are exact over everything seen so far (the parallel variance update of Chan et al.):
-    every batch is weighted by its size, so later batches move the statistics less and less. The
-    normalised value is ``(x - mean) / (std + eps)`` with the population standard deviation.
-
-    The count is an int64 buffer so that ``.float()`` / ``.double()`` leave it exact; mean and the sum
-    of squared deviations follow the module's floating dtype.
-
-    Args:
-        dim: number of features ``D``.
-        eps: added to the standard deviation before dividing.
-
-    Example:
-        >>> rms = RunningMeanStd(2)
-        >>> rms.update(torch.randn(100, 2) * 3 + 1)
-        >>> rms.normalize(torch.zeros(4, 2)).shape
-        torch.Size([4, 2])
-    """
-
-    def __init__(self, dim: int, eps: float = 1e-4) -> None:
-        super().__init__()
-        self.eps = float(eps)
-        self.register_buffer("count", torch.zeros((), dtype=torch.int64))
-        self.register_buffer("mean", torch.zeros(dim))
-        self.register_buffer("m2", torch.zeros(dim))
-
-    @property
-    def std(self) -> torch.Tensor:
-        """Population standard deviation plus ``eps`` (``eps`` before any update)."""
-        return (self.m2 / self.count.clamp_min(1)).sqrt() + self.eps
-
-    @torch.no_grad()
-    def update(self, x: torch.Tensor) -> None:
-        """Merges the batch ``x`` of shape ``[N, D]`` into the statistics."""
-        x = x.to(self.mean.dtype)
-        n_b = x.shape[0]
-        if n_b == 0:
-            return
-        mean_b = x.mean(0)
-        m2_b = (x - mean_b).square().sum(0)
-        # Tensor arithmetic only, so that an update on CUDA does not synchronise.
-        n_a = self.count.to(self.mean.dtype)
-        total = n_a + n_b
-        delta = mean_b - self.mean
-        self.mean.add_(delta * (n_b / total))
-        self.m2.add_(m2_b + delta.square() * (n_a * n_b / total))
-        self.count.add_(n_b)
-
-    def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        """``(x - mean) / (std + eps)``, computed in the dtype of ``x``."""
-        return (x - self.mean.to(x.dtype)) / self.std.to(x.dtype)
 
 
 class OnlineDensityModel(DensityModel):

@@ -24,17 +24,10 @@ import re
 import sys
 from collections.abc import Sequence
 
-from torchrl_mega.plotting.curves import (
-    DEFAULT_METRICS,
-    PlotInputError,
-    compute_curves,
-    curves_table,
-    format_steps,
-    load_runs,
-    plot_curves,
-    save_figure,
-    write_csv,
-)
+from torchrl_mega.plotting.coverage import cells_reached_curve, plot_coverage
+from torchrl_mega.plotting.curves import format_steps, plot_curves, save_figure
+from torchrl_mega.plotting.runs import PlotInputError, load_runs, write_csv
+from torchrl_mega.plotting.statistics import DEFAULT_METRICS, compute_curves, curves_table
 
 
 def parse_steps(text: str) -> int:
@@ -86,8 +79,6 @@ def _curves(args: argparse.Namespace) -> int:
 
 
 def _coverage(args: argparse.Namespace) -> int:
-    from torchrl_mega.plotting.coverage import cells_reached_curve, plot_coverage
-
     fig = plot_coverage(args.run_dir, args.steps, trajectories=args.trajectories, max_points=args.max_points)
     out = save_figure(fig, args.out, dpi=args.dpi)
     if args.every is not None:
