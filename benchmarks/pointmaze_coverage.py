@@ -16,8 +16,10 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+import torch
 from matplotlib.figure import Figure
 
+from torchrl_mega.density import KDEDensity
 from torchrl_mega.plotting import achieved_goals, cells_reached_curve, plot_pointmaze
 
 
@@ -28,6 +30,13 @@ def main() -> None:
     parser.add_argument("--last", type=int, default=20_000, help="achieved goals drawn per plot")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--curve-out", type=Path, default=None, help="cells reached vs steps figure")
+    parser.add_argument(
+        "--entropy",
+        action="store_true",
+        help="also the achieved-goal entropy in goal units at each step, for every run (HER included): a KDE "
+        "(bandwidth 0.1 on z-scored goals) fitted on 10,000 goals drawn from those stored so far, evaluated "
+        "on 500 of its own samples plus the log-std of the z-scoring, as the reference logs it",
+    )
     args = parser.parse_args()
     runs: dict[str, list[Path]] = defaultdict(list)
     for item in args.runs:
@@ -46,6 +55,8 @@ def main() -> None:
             values = [c[i][1] for c in curves[label]]
             row.append(f"{np.mean(values):.1f}; {', '.join(map(str, values))}")
         print("| " + " | ".join(row) + " |")
+    if args.entropy:
+        print_entropy(runs, args.every, length)
     if args.curve_out is not None:
         fig = Figure(figsize=(6.0, 4.0))
         ax = fig.add_subplot(1, 1, 1)
@@ -75,6 +86,30 @@ def main() -> None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(args.out, dpi=110)
         print(f"figure: {args.out}")
+
+
+def goal_entropy(goals: np.ndarray, steps: int, generator: torch.Generator) -> float:
+    """The reference's achieved-goal entropy of ``goals[:steps]`` (mean of 3 fits), in nats."""
+    pool = torch.as_tensor(goals[:steps], dtype=torch.float64)
+    values = []
+    for _ in range(3):
+        kde = KDEDensity(bandwidth=0.1)
+        kde.fit(pool[torch.randint(pool.shape[0], (10_000,), generator=generator)])
+        values.append(float(kde.entropy(num_samples=500, generator=generator)))
+    return float(np.mean(values))
+
+
+def print_entropy(runs: dict[str, list[Path]], every: int, length: int) -> None:
+    generator = torch.Generator().manual_seed(0)
+    goals = {label: [achieved_goals(p) for p in paths] for label, paths in runs.items()}
+    print("\n| env steps | " + " | ".join(f"{label} entropy, nats (mean; per seed)" for label in runs) + " |")
+    print("|---|" + "---|" * len(runs))
+    for i in range(1, length + 1):
+        row = [f"{i * every:,}"]
+        for label in runs:
+            values = [goal_entropy(g, i * every, generator) for g in goals[label]]
+            row.append(f"{np.mean(values):.2f}; {', '.join(f'{v:.2f}' for v in values)}")
+        print("| " + " | ".join(row) + " |")
 
 
 if __name__ == "__main__":
