@@ -307,7 +307,8 @@ def test_selectors_take_a_q_function_not_an_agent(pointmaze_replay):
 def test_first_fit_of_a_trained_density_works_under_no_grad(model):
     # collectors step envs (and so select goals) under no_grad; the forced first fit of a flow or RND trains
     rb = near_start_replay()
-    net = FlowDensity(2, hidden_features=(16, 16)) if model == "flow" else RNDDensity(2, hidden_features=(16,))
+    small = {"hidden_features": (16, 16) if model == "flow" else (16,)}
+    net = FlowDensity(2, **small) if model == "flow" else RNDDensity(2, **small)
     selector = MEGASelector(rb, density=ReplayDensity(net, rb, fit_samples=64))
     start = torch.zeros(2, 2)
     with torch.no_grad():
