@@ -158,20 +158,19 @@ class RFAABWriter(Writer):
         ids = rows.get(self.traj_key).reshape(rows.shape[0], rows.shape[1])
         done = rows.get(self.done_key).reshape(rows.shape[0], rows.shape[1]).bool()
         if self._last_traj is not None and self._last_traj.shape[0] == ids.shape[0]:
+            after = ids
             ids_before = torch.cat([self._last_traj[:, None], ids[:, :-1]], 1)
             done_before = torch.cat([self._last_done[:, None], done[:, :-1]], 1)
         else:
-            ids_before, done_before = ids[:, :-1], done[:, :-1]
-            ids = ids[:, 1:]
-        if bool(((ids != ids_before) & ~done_before).any()):
+            after, ids_before, done_before = ids[:, 1:], ids[:, :-1], done[:, :-1]
+        if bool(((after != ids_before) & ~done_before).any()):
             raise ValueError(
                 "RFAABWriter: a trajectory changes in the middle of an episode, so the batch interleaves the "
                 "episodes of different envs (e.g. batch.reshape(-1)): extend with the collector's "
                 "[envs, time] batch"
             )
-        full = rows.get(self.traj_key).reshape(rows.shape[0], rows.shape[1])
-        self._last_traj = full[:, -1].clone()
-        self._last_done = rows.get(self.done_key).reshape(rows.shape[0], rows.shape[1])[:, -1].bool().clone()
+        self._last_traj = ids[:, -1].clone()
+        self._last_done = done[:, -1].clone()
 
     def _write_episodes(self, episodes: list[TensorDictBase]) -> torch.Tensor:
         flat = torch.cat(episodes)
