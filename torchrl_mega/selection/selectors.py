@@ -441,10 +441,11 @@ class CandidateSelector(GoalSelector):
         recent_lengths: torch.Tensor | None = None,
     ) -> torch.Tensor:
         n = observation.shape[0]
+        empty = num_stored(self.replay) == 0
         has_recent = recent is not None and recent_lengths is not None and recent.shape[1] > 0
-        if has_recent and num_stored(self.replay) == 0 and not bool((recent_lengths > 0).all()):
+        if has_recent and empty and not bool((recent_lengths > 0).all()):
             has_recent = False  # some env has no pool at all: the env-goal fallback below, for all
-        if n == 0 or (num_stored(self.replay) == 0 and not has_recent):
+        if n == 0 or (empty and not has_recent):
             self._sums["env_goal_fallbacks"] += n
             return desired_goal
         device = self.device
