@@ -199,7 +199,7 @@ def main(cfg: DictConfig) -> float:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     # what a sweeper (e.g. Optuna) optimises: train.objective is test_success, best_ or mean_test_success
-    return summary[cfg.train.get("objective", "test_success")]
+    return summary[cfg.train.objective]
 
 
 if __name__ == "__main__":

@@ -1,10 +1,7 @@
-# RealNVP normalising flow (appendix C): one Adam step on 1,000 stored achieved goals every 2 optimisation
-# steps.
+# RealNVP normalising flow (appendix C, zuko): one Adam step on 1,000 stored achieved goals every 2
+# optimisation steps. Settings: FlowConfig in torchrl_mega/config.py.
+defaults:
+  - schema_flow
+  - _self_
+
 name: flow
-num_transforms: 6             # 3 pairs of alternating affine couplings
-hidden_features: [256, 256]   # leaky-ReLU MLP of each coupling
-lr: 0.001
-fit_every: 2
-fit_samples: 1000
-entropy_every: 250
-entropy_samples: 500

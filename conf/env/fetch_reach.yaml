@@ -1,19 +1,16 @@
 # @package _global_
 # FetchReach-v4 (gymnasium-robotics), sized for a laptop CPU: the default `python train.py` job.
 # 256x2 networks, batch 256 and a short warm-up make it learn in 10k env steps (docs/RESULTS.md).
+defaults:
+  - /base/fetch
+  - _self_
+
 env:
   name: fetch_reach
   id: FetchReach-v4
-  kwargs: {}
-  max_episode_steps: 50
-  terminate_on_success: false  # Fetch: never done (no terminal in the Bellman target)
-  eval_success: final          # test success = success of the final step
-  reward_offset: 0.0
-  go_explore: 0.1
 relabel: future_4
-torch_threads: 1   # robust on a shared 2-core machine
+torch_threads: 1
 agent:
-  gamma: 0.98
   hidden: [256, 256]
 train:
   total_steps: 10000

@@ -2,6 +2,10 @@
 # gymnasium-robotics PointMaze_Medium-v3 (a MuJoCo ball, not the paper's PointMaze: that is env=pointmaze).
 # Its sparse reward is 0 / 1: reward_offset -1 makes it -1 / 0. Maze settings of the paper: optimize every
 # step, first-visit-success terminals, evaluation success at any step.
+defaults:
+  - /base/maze
+  - _self_
+
 env:
   name: point_maze_medium
   id: PointMaze_Medium-v3
@@ -9,13 +13,8 @@ env:
     continuing_task: true
     reset_target: false
   max_episode_steps: 600
-  terminate_on_success: true
-  eval_success: any
   reward_offset: -1.0
-  go_explore: 0.1
-relabel: rfaab_1_4_3_1_1
 agent:
   gamma: 0.99
 train:
   total_steps: 1_000_000
-  optimize_every: 1

@@ -1,1 +1,5 @@
+defaults:
+  - schema_logger
+  - _self_
+
 backend: tensorboard   # pip install '.[tensorboard]'

@@ -1,3 +1,7 @@
+defaults:
+  - schema_logger
+  - _self_
+
 backend: wandb   # pip install '.[wandb]'
 wandb_kwargs:
   project: torchrl-mega

@@ -247,7 +247,8 @@ def test_relabel_hook_fills_the_batch():
     def relabel(storage, index):
         return {"desired_goal": storage._storage.get(("next", "achieved_goal"))[index] + 1}
 
-    rb = filled(typical(12), relabel=relabel)
+    with pytest.warns(DeprecationWarning, match="RFAABSampler"):  # deprecated: relabeling composes on top
+        rb = filled(typical(12), relabel=relabel)
     batch = rb.sample()
     assert rb.sampler.fits == 1
     assert torch.equal(batch["desired_goal"], batch["next", "achieved_goal"] + 1)

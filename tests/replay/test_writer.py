@@ -122,7 +122,7 @@ def test_extend_returns_slots_of_incoming_rows():
 
 def test_keys_limit_what_is_stored_and_keep_the_bookkeeping():
     rb = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(100), writer=RFAABWriter(keys=["x", ("next", "x"), "absent"])
+        storage=LazyTensorStorage(100), writer=RFAABWriter(store_keys=["x", ("next", "x"), "absent"])
     )
     batch = _toy_batch(2, 6, [3, 3])
     batch.set(("next", "x"), batch["x"] + 1)
@@ -135,6 +135,11 @@ def test_keys_limit_what_is_stored_and_keep_the_bookkeeping():
     everything = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
     everything.extend(batch)
     assert {"noise", ("next", "noise")} <= set(everything[:].keys(True, True))
+    # a list passed as keys= (its meaning before the GoalKeys layout) still selects, with a warning
+    with pytest.warns(DeprecationWarning, match="store_keys"):
+        legacy = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter(keys=["x"]))
+    legacy.extend(batch)
+    assert set(legacy[:].keys(True, True)) == stored - {("next", "x")}
 
 
 def test_writes_are_marked_for_torchrl_samplers():

@@ -1,11 +1,14 @@
 """make_selector / make_density / make_go_explore from the shipped conf/selector and conf/density files."""
 
+import dataclasses
+import inspect
 from pathlib import Path
 
 import pytest
 import torch
 from omegaconf import OmegaConf
 
+from torchrl_mega import config
 from torchrl_mega.density import FlowDensity, KDEDensity, RNDDensity
 from torchrl_mega.selection import (
     SELECTORS,
@@ -13,10 +16,12 @@ from torchrl_mega.selection import (
     GoalDiscSelector,
     GoalSelector,
     GoExploreTransform,
+    factory,
     make_density,
     make_go_explore,
     make_selector,
 )
+from torchrl_mega.training import compose_config
 
 CONF = Path(__file__).parents[2] / "conf"
 SELECTOR_FILES = ["mega", "omega", "diverse", "achieved", "minq", "goaldisc", "entropy_gain"]
@@ -24,20 +29,10 @@ DENSITY_FILES = ["kde", "flow", "rnd"]
 ENV_CFG = {"max_episode_steps": 50, "go_explore": 0.1}
 
 
-class Recording(dict):
-    """A config mapping that records which keys were read."""
-
-    def __init__(self, *args):
-        super().__init__(*args)
-        self.read: set[str] = set()
-
-    def get(self, key, default=None):
-        self.read.add(key)
-        return super().get(key, default)
-
-
-def load(group, name):
-    return Recording(OmegaConf.to_container(OmegaConf.load(CONF / group / f"{name}.yaml"), resolve=True))
+def load(group, name, *overrides):
+    """The group's node of the config ``python train.py <group>=<name>`` gets, as a plain mapping."""
+    cfg = compose_config(f"{group}={name}", *overrides)
+    return OmegaConf.to_container(cfg[group], resolve=True)
 
 
 def build(replay, agent, selector_cfg, density_cfg):
@@ -65,11 +60,12 @@ def test_registry_matches_the_files():
 
 
 @pytest.mark.parametrize("name", SELECTOR_FILES)
-def test_every_selector_builds_selects_and_reads_all_its_keys(pointmaze_replay, agent, name):
-    cfg, density_cfg = load("selector", name), load("density", "kde")
-    density_cfg["fit_samples"] = 1000  # keep the test fast
-    cfg_small = cfg if name != "entropy_gain" else Recording({**cfg, "conditional_samples": 1000})
-    selector = build(pointmaze_replay, agent, cfg_small, density_cfg)
+def test_every_selector_builds_and_selects(pointmaze_replay, agent, name):
+    cfg = load("selector", name)
+    density_cfg = {**load("density", "kde"), "fit_samples": 1000}  # keep the test fast
+    if name == "entropy_gain":
+        cfg["conditional_samples"] = 1000
+    selector = build(pointmaze_replay, agent, cfg, density_cfg)
     assert isinstance(selector, GoalSelector)
     assert (selector.cutoff is not None) == cfg["cutoff"]
     obs, env_goal, ag = starts(pointmaze_replay)
@@ -79,14 +75,39 @@ def test_every_selector_builds_selects_and_reads_all_its_keys(pointmaze_replay, 
     assert goals.shape == (2, 2) and torch.isfinite(goals).all()
     selector.episode_end(torch.tensor([True, False]), obs, goals)
     assert isinstance(selector.metrics(), dict)
-    # every key of the file is used (go_explore by make_go_explore)
-    make_go_explore(cfg_small, ENV_CFG)
-    unread = set(cfg_small) - cfg_small.read
-    if not cfg["cutoff"]:  # the cutoff's parameters are there for selector.cutoff=true
-        unread -= {k for k in cfg if k.startswith("cutoff_")}
-    assert unread == set(), f"conf/selector/{name}.yaml has unread keys"
-    uses_density = name not in ("achieved", "minq", "goaldisc")
-    assert (set(density_cfg) - density_cfg.read == set()) == uses_density
+
+
+@pytest.mark.parametrize("schemas", [config.SELECTOR_SCHEMAS, config.DENSITY_SCHEMAS])
+def test_every_schema_setting_is_read_by_the_factory(schemas):
+    """A setting the factory never reads would be a knob that does nothing."""
+    source = inspect.getsource(factory)
+    consumed = {"go_explore": "make_go_explore", "name": "structured("}
+    for schema in set(schemas.values()):
+        for f in dataclasses.fields(schema):
+            assert f"cfg.{f.name}" in source or consumed.get(f.name, "\0") in source, (schema, f.name)
+
+
+def test_the_files_only_name_their_schema():
+    """One set of defaults: the shipped selector and density files set no value their schema has already."""
+    for group, schemas in (("selector", config.SELECTOR_SCHEMAS), ("density", config.DENSITY_SCHEMAS)):
+        for name, schema in schemas.items():
+            values = OmegaConf.to_container(OmegaConf.load(CONF / group / f"{name}.yaml"))
+            assert values.pop("defaults") == [f"schema_{name}", "_self_"]
+            defaults = OmegaConf.to_container(OmegaConf.structured(schema))
+            same = {k for k, v in values.items() if k != "name" and defaults.get(k) == v}
+            assert not same, (group, name, same)
+
+
+def test_partial_mappings_get_the_schema_defaults_and_unknown_keys_fail(pointmaze_replay, agent):
+    selector = build(pointmaze_replay, agent, {"name": "omega"}, {"name": "flow"})
+    assert selector.num_candidates == 100 and selector.bias == -3.0
+    assert (selector.density.fit_every, selector.density.fit_samples) == (2, 1000)
+    with pytest.raises(
+        ValueError, match=r"selector\.num_candidate: not a setting of selector=mega \(did"
+    ):
+        build(pointmaze_replay, agent, {"name": "mega", "num_candidate": 5}, None)
+    with pytest.raises(ValueError, match=r"density=kde: .*could not be converted"):
+        make_density({"name": "kde", "bandwidth": "wide"}, 2)
 
 
 @pytest.mark.parametrize(("name", "cls"), [("kde", KDEDensity), ("flow", FlowDensity), ("rnd", RNDDensity)])
@@ -98,7 +119,6 @@ def test_densities_and_their_cadence(pointmaze_replay, agent, name, cls):
     cadence = {"kde": (1, 10_000), "flow": (2, 1_000), "rnd": (1, 256)}[name]
     assert (selector.density.fit_every, selector.density.fit_samples) == cadence
     assert (selector.density.entropy_every, selector.density.entropy_samples) == (250, 500)
-    assert set(density_cfg) - density_cfg.read == set()
 
 
 def test_cutoff_parameters_and_gamma_come_from_the_config(pointmaze_replay, agent):
@@ -109,8 +129,7 @@ def test_cutoff_parameters_and_gamma_come_from_the_config(pointmaze_replay, agen
 
 
 def test_goaldisc_uses_the_critics_architecture(pointmaze_replay, agent):
-    cfg = load("selector", "goaldisc")
-    cfg["hidden"] = [32, 32]  # what ${agent.hidden} resolves to in a composed config with this agent
+    cfg = load("selector", "goaldisc", "agent.hidden=[32,32]")  # ${agent.hidden}: the critic's widths
     selector = build(pointmaze_replay, agent, cfg, None)
     assert isinstance(selector, GoalDiscSelector) and selector.cutoff is None
     assert [m.out_features for m in selector.discriminator if isinstance(m, torch.nn.Linear)] == [32, 32, 1]

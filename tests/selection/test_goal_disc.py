@@ -9,6 +9,7 @@ from scipy import stats
 from torch import nn
 
 from torchrl_mega.selection import GoalDiscSelector, make_selector
+from torchrl_mega.training import compose_config
 
 from .conftest import make_train_env
 
@@ -51,10 +52,7 @@ def test_architecture_comes_from_plain_arguments(pointmaze_replay, agent):
 
 
 def test_the_factory_fills_the_architecture_from_the_agent_config(pointmaze_replay, agent):
-    agent_cfg = OmegaConf.load(CONF / "agent" / "ddpg.yaml")
-    agent_cfg.hidden, agent_cfg.layer_norm = [24, 24], False
-    selector_cfg = OmegaConf.load(CONF / "selector" / "goaldisc.yaml")
-    root = OmegaConf.create({"agent": agent_cfg, "selector": selector_cfg})
+    root = compose_config("selector=goaldisc", "agent.hidden=[24,24]", "agent.layer_norm=false")
     cfg = OmegaConf.to_container(root.selector, resolve=True)
     assert (cfg["hidden"], cfg["layer_norm"]) == ([24, 24], False)
     selector = make_selector(
@@ -188,6 +186,7 @@ def test_learns_from_the_transform(pointmaze_replay, agent, reward_fn):
     starts = td["observation"][:, [0, 5]].transpose(0, 1).reshape(4, 2)  # episodes end together
     goals = td["desired_goal"][:, [0, 5]].transpose(0, 1).reshape(4, 2)
     assert torch.equal(disc._start[:4], starts) and torch.equal(disc._goal[:4], goals)
-    # The target is the success the transform hands over with the episode.
-    success = td["next", "intrinsic_success"][:, [4, 9]].transpose(0, 1).reshape(4).float()
-    assert torch.equal(disc._success[:4], success)
+    # The target is whether the goal was reached at any step, the last one included (the transform hands it
+    # over as ``achieved``; intrinsic success leaves the last step out). Random actions: either may happen.
+    reached = td["next", "goal_reached"].reshape(2, 2, 5).any(-1).transpose(0, 1).reshape(4).float()
+    assert torch.equal(disc._success[:4], reached)

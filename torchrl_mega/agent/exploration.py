@@ -8,6 +8,8 @@ from tensordict.utils import expand_as_right
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import EGreedyModule
 
+from torchrl_mega.keys import GoalKeys, resolve
+
 EPSILON_BONUS_KEY = "epsilon_bonus"
 
 
@@ -25,7 +27,8 @@ class EpsilonRandomModule(EGreedyModule):
 
     Keyword Args:
         bonus_key: per-env extra probability. Defaults to ``"epsilon_bonus"``.
-        action_key: the action entry. Defaults to ``"action"``.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout ``action_key`` defaults from.
+        action_key: the action entry. Defaults to ``keys.action``.
 
     Example:
         >>> import torch
@@ -45,10 +48,15 @@ class EpsilonRandomModule(EGreedyModule):
         eps: float = 0.1,
         *,
         bonus_key: NestedKey = EPSILON_BONUS_KEY,
-        action_key: NestedKey = "action",
+        keys: GoalKeys | None = None,
+        action_key: NestedKey | None = None,
     ) -> None:
         super().__init__(
-            spec, eps_init=float(eps), eps_end=float(eps), annealing_num_steps=1, action_key=action_key
+            spec,
+            eps_init=float(eps),
+            eps_end=float(eps),
+            annealing_num_steps=1,
+            action_key=resolve(keys, "action", action_key),
         )
         self.bonus_key = bonus_key
 

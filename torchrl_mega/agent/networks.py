@@ -10,6 +10,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from torchrl_mega.agent.normalizer import ObsGoalNormalizer
+from torchrl_mega.keys import GoalKeys, resolve
 
 
 def make_mlp(
@@ -75,9 +76,10 @@ def make_actor_critic(
     *,
     hidden: Sequence[int] = (512, 512, 512),
     layer_norm: bool = True,
-    observation_key: NestedKey = "observation",
-    goal_key: NestedKey = "desired_goal",
-    action_key: NestedKey = "action",
+    keys: GoalKeys | None = None,
+    observation_key: NestedKey | None = None,
+    goal_key: NestedKey | None = None,
+    action_key: NestedKey | None = None,
     value_key: NestedKey = "state_action_value",
     normalizer: ObsGoalNormalizer | None = None,
 ) -> tuple[TensorDictModule, TensorDictModule, ObsGoalNormalizer]:
@@ -88,7 +90,10 @@ def make_actor_critic(
         max_action: the actor's output bound (symmetric action space).
         hidden: widths of the hidden layers (paper: three of 512).
         layer_norm: LayerNorm after each hidden Linear (paper: yes).
-        observation_key, goal_key, action_key, value_key: tensordict keys.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout the keys default from (default layout if None).
+        observation_key, goal_key, action_key: tensordict keys; default to ``keys.observation``,
+            ``keys.desired_goal`` and ``keys.action``.
+        value_key: the critic's output. Defaults to ``"state_action_value"``.
         normalizer: an existing normaliser to share; a new one is made otherwise.
 
     Example:
@@ -98,7 +103,15 @@ def make_actor_critic(
         >>> td = TensorDict({"observation": torch.randn(8, 4), "desired_goal": torch.randn(8, 2)}, [8])
         >>> critic(actor(td))["state_action_value"].shape
         torch.Size([8, 1])
+        >>> from torchrl_mega.keys import GoalKeys
+        >>> keys = GoalKeys(desired_goal="goal")
+        >>> actor, critic, _ = make_actor_critic(4, 2, 2, 1.0, hidden=(32,), keys=keys)
+        >>> actor.in_keys, critic.in_keys
+        (['observation', 'goal'], ['observation', 'goal', 'action'])
     """
+    observation_key = resolve(keys, "observation", observation_key)
+    goal_key = resolve(keys, "desired_goal", goal_key)
+    action_key = resolve(keys, "action", action_key)
     normalizer = normalizer or ObsGoalNormalizer(obs_dim + goal_dim)
     kwargs = {"hidden": tuple(hidden), "layer_norm": layer_norm}
     actor = TensorDictModule(

@@ -28,8 +28,10 @@ from torchrl_mega.envs.goal_env import (  # noqa: E402
     GoalEnvReward,
     SuccessInObservation,
     UnknownEnvError,
+    goal_keys_from_env,
     make_gym_goal_env,
     make_torchrl_goal_env,
+    rename_goal_keys,
 )
 from torchrl_mega.envs.pointmaze_torchrl import BatchedPointMazeEnv  # noqa: E402
 
@@ -39,6 +41,8 @@ __all__ = [
     "GoalEnvReward",
     "SuccessInObservation",
     "UnknownEnvError",
+    "goal_keys_from_env",
     "make_gym_goal_env",
     "make_torchrl_goal_env",
+    "rename_goal_keys",
 ]

@@ -1,13 +1,20 @@
-"""Turning any gymnasium goal env into a TorchRL env, and its reward function into a torch one."""
+"""Turning any gymnasium goal env into a TorchRL env, and its reward function into a torch one; reading a
+TorchRL env's goal-key layout."""
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
-from torchrl.envs import DoubleToFloat, EnvBase, GymWrapper, TransformedEnv
+from tensordict import NestedKey
+from tensordict.utils import unravel_key
+from torchrl.envs import DoubleToFloat, EnvBase, GymWrapper, RenameTransform, TransformedEnv
+
+from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys
 
 SUCCESS_KEY = "is_success"
 # where gymnasium envs report success in ``info``: Fetch and ours say "is_success", gymnasium-robotics' mazes
@@ -83,16 +90,127 @@ def make_gym_goal_env(env_id: str, **gym_kwargs: Any) -> gym.Env:
     return env
 
 
-def make_torchrl_goal_env(env_id: str, *, device: str | torch.device = "cpu", **gym_kwargs: Any) -> EnvBase:
+# the layout's entries an env produces (env_goal is GoalSelectionTransform's), renamed on the way out
+_RENAMED_OUT = ("observation", "achieved_goal", "desired_goal", "reward", "done", "terminated")
+
+
+def rename_goal_keys(keys: GoalKeys) -> RenameTransform:
+    """A :class:`~torchrl.envs.RenameTransform` from gymnasium's goal-env names (``DEFAULT_KEYS``) to the
+    layout ``keys``: every entry ``keys`` renames except ``env_goal`` (no env writes it), the action
+    included (renamed back on its way into the env).
+
+    Args:
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout to produce.
+
+    Example:
+        >>> from torchrl_mega.envs import BatchedPointMazeEnv
+        >>> keys = GoalKeys(observation="obs", desired_goal=("goals", "desired"))
+        >>> env = BatchedPointMazeEnv(2).append_transform(rename_goal_keys(keys))
+        >>> sorted(env.observation_spec.keys(True, True), key=str)
+        [('goals', 'desired'), 'achieved_goal', 'is_success', 'obs']
+    """
+    renamed = [name for name in _RENAMED_OUT if getattr(keys, name) != getattr(DEFAULT_KEYS, name)]
+    inverse = [] if keys.action == DEFAULT_KEYS.action else [DEFAULT_KEYS.action]
+    return RenameTransform(
+        in_keys=[getattr(DEFAULT_KEYS, name) for name in renamed],
+        out_keys=[getattr(keys, name) for name in renamed],
+        in_keys_inv=inverse,
+        out_keys_inv=[keys.action] if inverse else [],
+    )
+
+
+def make_torchrl_goal_env(
+    env_id: str, *, device: str | torch.device = "cpu", keys: GoalKeys | None = None, **gym_kwargs: Any
+) -> EnvBase:
     """A TorchRL env for a gymnasium goal env: float32 entries plus an ``"is_success"`` observation.
+
+    Args:
+        env_id: the gymnasium id.
+
+    Keyword Args:
+        device: the env's device. Defaults to CPU.
+        keys: a :class:`~torchrl_mega.keys.GoalKeys` layout the env's entries are renamed to
+            (:func:`rename_goal_keys`); gymnasium's names if None.
+        gym_kwargs: passed to ``gymnasium.make``.
 
     Example:
         >>> env = make_torchrl_goal_env("FetchReach-v4")
         >>> sorted(k for k in env.observation_spec.keys())
         ['achieved_goal', 'desired_goal', 'is_success', 'observation']
+        >>> env = make_torchrl_goal_env("FetchReach-v4", keys=GoalKeys(achieved_goal="ag"))
+        >>> sorted(k for k in env.observation_spec.keys())
+        ['ag', 'desired_goal', 'is_success', 'observation']
     """
     env = SuccessInObservation(make_gym_goal_env(env_id, **gym_kwargs))
-    return TransformedEnv(GymWrapper(env, device=device), DoubleToFloat())
+    env = TransformedEnv(GymWrapper(env, device=device), DoubleToFloat())
+    if keys is not None and keys != DEFAULT_KEYS:
+        env.append_transform(rename_goal_keys(keys))
+    return env
+
+
+def _leaf(key: NestedKey) -> str:
+    key = unravel_key(key)
+    return key if isinstance(key, str) else key[-1]
+
+
+def goal_keys_from_env(env: EnvBase, **overrides: NestedKey) -> GoalKeys:
+    """The :class:`~torchrl_mega.keys.GoalKeys` layout of a TorchRL env, read off its specs.
+
+    Each entry is the env's only one named as the field (``"observation"``, ``"achieved_goal"``,
+    ``"desired_goal"``, ``"env_goal"`` in the observation spec, nested ones such as
+    ``("agent", "achieved_goal")`` included; ``"done"`` and ``"terminated"`` among its done keys), the
+    env's only action / reward key whatever its name, and ``"env_goal"`` where the env has none yet (the
+    :class:`~torchrl_mega.selection.GoalSelectionTransform` writes it). ``overrides`` name entries directly
+    and are not searched for.
+
+    Args:
+        env: a TorchRL env (batched or transformed ones included).
+        overrides: :class:`~torchrl_mega.keys.GoalKeys` fields taken as given, e.g. ``achieved_goal=("goals",
+            "achieved")`` for an entry not named as the field.
+
+    Raises:
+        ValueError: (one line) an entry is missing or ambiguous: name it in ``overrides`` or pass the
+            components ``keys=GoalKeys(...)``.
+        TypeError: an override is not a ``GoalKeys`` field.
+
+    Example:
+        >>> from torchrl_mega.envs import BatchedPointMazeEnv
+        >>> keys = GoalKeys(achieved_goal=("goals", "achieved_goal"))
+        >>> env = BatchedPointMazeEnv(2).append_transform(rename_goal_keys(keys))
+        >>> goal_keys_from_env(env).next("achieved_goal")
+        ('next', 'goals', 'achieved_goal')
+        >>> goal_keys_from_env(env, env_goal="kept_goal").env_goal  # an override is taken as is
+        'kept_goal'
+    """
+    fields = [field.name for field in dataclasses.fields(GoalKeys)]
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise TypeError(f"goal_keys_from_env got unknown entries {unknown}; the GoalKeys fields are {fields}")
+    observations = list(env.observation_spec.keys(True, True))
+    where: dict[str, Sequence[NestedKey]] = {
+        "action": env.action_keys,
+        "reward": env.reward_keys,
+        "done": env.done_keys,
+        "terminated": env.done_keys,
+    }
+    found = dict(overrides)
+    for name in fields:
+        if name in found:
+            continue
+        candidates = [unravel_key(k) for k in where.get(name, observations)]
+        matches = [k for k in candidates if _leaf(k) == name]
+        if not matches and name in ("action", "reward") and len(candidates) == 1:
+            matches = candidates  # a single action / reward, renamed
+        if not matches and name == "env_goal":
+            matches = [DEFAULT_KEYS.env_goal]
+        if len(matches) != 1:
+            problem = f"several entries named {name!r}: {matches}" if matches else f"no entry named {name!r}"
+            raise ValueError(
+                f"goal_keys_from_env cannot tell the env's {name} entry ({problem}, among {candidates}): "
+                f"pass keys=GoalKeys({name}=...) to the components, or goal_keys_from_env(env, {name}=...)"
+            )
+        found[name] = matches[0]
+    return GoalKeys(**found)
 
 
 class GoalEnvReward:

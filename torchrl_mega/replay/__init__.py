@@ -1,4 +1,5 @@
-"""rfaab relabeling as a replay Writer / Sampler pair, and the MEP prioritised sampler."""
+"""rfaab relabeling as a replay Writer / Sampler pair over any TorchRL sampler, and MEP's trajectory
+priorities on TorchRL's PrioritizedSampler."""
 
 from torchrl_mega.replay.mep import MEPSampler, mep_priorities
 from torchrl_mega.replay.ratios import GROUPS, RFAABRatios

@@ -1,4 +1,5 @@
-"""The MEP baseline's trajectory-prioritised replay Sampler, as the authors' reference implementation.
+"""The MEP baseline's trajectory-prioritised replay, as the authors' reference implementation, on TorchRL's
+``PrioritizedSampler``.
 
 MEP (Zhao et al., 2019; appendix C, "MEP", Eqs. 30-32) fits a Gaussian mixture to trajectories of achieved
 goals and replays the less likely trajectories more often. The reference, which this module follows:
@@ -11,7 +12,8 @@ goals and replays the less likely trajectories more often. The reference, which 
   surprise is ``q = max(nll - c, 0) / sum(nll - c)`` (Eq. 31; trajectories stored after the fit are scored
   with that fit's ``c`` and sum);
 - trajectory ``i`` is replayed with probability proportional to ``(rank(q_i) - 1) ** (1 / 1.01)`` (dense
-  ranks among the stored trajectories), then one of its steps uniformly. Eq. 32 of the appendix,
+  ranks among the stored trajectories), then one of its steps uniformly: each of its ``L`` stored
+  transitions has the priority ``p / L`` in a ``PrioritizedSampler`` with ``alpha=1``. Eq. 32 of the appendix,
   ``rank / sum(rank)``, is not what the reference computes: there the least surprising trajectory is never
   replayed and the ranks are sharpened by the exponent.
 """
@@ -29,15 +31,17 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import BayesianGaussianMixture
 from tensordict import NestedKey
 from tensordict.utils import unravel_key
-from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.data.replay_buffers.samplers import PrioritizedSampler
 from torchrl.data.replay_buffers.storages import Storage, TensorStorage
 
+from torchrl_mega.keys import GoalKeys, resolve
 from torchrl_mega.replay.writer import EPISODE_KEY, STEP_KEY, STEPS_LEFT_KEY
 
 __all__ = ["MEPSampler", "mep_priorities", "rank"]
 
 RANK_METHODS = ("dense", "average", "ordinal", "min")
 Relabel = Callable[[Storage, torch.Tensor], dict[str, Any]]
+MEP_FILE = "mep_sampler.pt"
 
 
 def rank(x: torch.Tensor, method: str = "dense") -> torch.Tensor:
@@ -92,8 +96,14 @@ def mep_priorities(q: torch.Tensor, method: str = "dense", temperature: float = 
     return weights / total if bool(total > 0) else None
 
 
-class MEPSampler(Sampler):
-    """Samples transitions by trajectory, trajectories prioritised by the rank of their surprise (MEP).
+class MEPSampler(PrioritizedSampler):
+    """TorchRL's ``PrioritizedSampler`` fed MEP's trajectory priorities: trajectories by the rank of their
+    surprise, then a step uniformly.
+
+    Every stored transition of trajectory ``i`` (length ``L_i``, probability ``p_i``) gets the priority
+    ``p_i / L_i`` (``alpha=1``), so a draw picks trajectory ``i`` with probability ``p_i`` and then each of
+    its steps alike, as the reference samples. No importance weights by default (``beta=0``, as the
+    reference): the batch then has no ``"priority_weight"``.
 
     Needs the episode bookkeeping of :class:`~torchrl_mega.replay.RFAABWriter` (``"episode"``,
     ``"episode_step"``, ``"episode_steps_left"``): a stored trajectory is a run of slots from a step-0 slot to
@@ -106,20 +116,27 @@ class MEPSampler(Sampler):
     batch, finished episodes or not). At the first :meth:`sample` after every ``fit_every`` (5,000) of them,
     a ``BayesianGaussianMixture`` is refitted on the stored trajectories (all of them, as the reference, or
     ``fit_trajectories`` drawn at random) and every stored trajectory is rescored; trajectories stored between
-    fits are scored with the current mixture when first seen. Until the first fit (or when every trajectory is
-    equally surprising) transitions are drawn uniformly. A fit that raises keeps the previous mixture. The
-    mixture's random state is drawn from torch's generator, so ``torch.manual_seed`` makes fits repeatable.
+    fits are scored with the current mixture at the first :meth:`sample` after their write, and every stored
+    transition's priority is rewritten then (ranks are among all stored trajectories). Until the first fit
+    (or when every trajectory is equally surprising) transitions are drawn uniformly. A fit that raises keeps
+    the previous mixture. The mixture's random state is drawn from torch's generator, so
+    ``torch.manual_seed`` makes fits repeatable; the draws are the ``PrioritizedSampler``'s (NumPy's global
+    generator unless the buffer has one).
 
-    Relabeling is not this class's business: pass ``relabel(storage, index) -> info`` (e.g. a relabeling
-    sampler's method that relabels given indices) to return relabeled goals and rewards in the info dict,
-    which :class:`~torchrl.data.TensorDictReplayBuffer` writes into the batch.
+    Relabeling composes on top: ``RFAABSampler(ratios, reward_fn, sampler=MEPSampler(T))``. The state
+    (:meth:`state_dict`, :meth:`dumps`) is MEP's, not the priority trees, which the next :meth:`sample`
+    rebuilds from it; priorities set with ``update_priority`` are overwritten then.
 
     Args:
         episode_length: ``T``, the length of full episodes (``T x G`` features). ``None``: the longest stored
             episode at the first fit.
 
     Keyword Args:
-        achieved_goal_key: Defaults to ``"achieved_goal"`` (features: ``("next", achieved_goal_key)``).
+        max_capacity: the priority trees' size. ``None`` (default): the storage's ``max_size``, taken when
+            the buffer first writes or samples.
+        keys: the goal-env key layout; ``achieved_goal_key``, where given, wins over it.
+        achieved_goal_key: features: ``("next", achieved_goal_key)``. Defaults to the layout's
+            ``achieved_goal``.
         n_components: mixture components. Defaults to 3.
         weight_concentration_prior_type: the mixture's weight prior. Defaults to ``"dirichlet_process"``.
         fit_every: environment steps between refits. Defaults to 5,000.
@@ -130,23 +147,30 @@ class MEPSampler(Sampler):
         temperature: the priority exponent is ``1 / (temperature + 0.01)``. Defaults to 1.0.
         mixture_kwargs: further ``BayesianGaussianMixture`` arguments (scikit-learn's defaults otherwise, as
             the reference: full covariances, ``max_iter=100``, ``tol=1e-3``, ``reg_covar=1e-6``).
-        relabel: optional ``(storage, index) -> info`` applied to the sampled indices.
+        beta: the ``PrioritizedSampler``'s importance-sampling exponent. Defaults to 0 (none).
+        eps: added to every priority, so the never-replayed trajectories keep a positive (negligible)
+            one, as the ``PrioritizedSampler`` needs. Priorities average 1. Defaults to ``1e-12``.
+        device: the priority trees' device (see ``PrioritizedSampler``).
+        relabel: deprecated: ``(storage, index) -> info`` applied to the sampled indices; use
+            ``RFAABSampler(..., sampler=MEPSampler(...))`` instead.
 
     Example:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-        >>> from torchrl_mega.replay import RFAABWriter
+        >>> from torchrl_mega.replay import RFAABSampler, RFAABWriter
+        >>> reward_fn = lambda ag, g: -((ag - g).norm(dim=-1) > 0.1).float()
+        >>> mep = MEPSampler(5, fit_every=100)
         >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1000), writer=RFAABWriter(),
-        ...     sampler=MEPSampler(5, fit_every=100), batch_size=32)
+        ...     sampler=RFAABSampler("future_4", reward_fn, sampler=mep), batch_size=32)
         >>> for _ in range(20):
         ...     ag = torch.randn(6, 2).cumsum(0)
         ...     done = torch.zeros(5, 1, dtype=torch.bool); done[-1] = True
-        ...     _ = rb.extend(TensorDict({"achieved_goal": ag[:-1], ("next", "achieved_goal"): ag[1:],
-        ...         ("next", "done"): done}, [5]))
-        >>> rb.sample()["achieved_goal"].shape
+        ...     _ = rb.extend(TensorDict({"achieved_goal": ag[:-1], "desired_goal": torch.zeros(5, 2),
+        ...         ("next", "achieved_goal"): ag[1:], ("next", "done"): done}, [5]))
+        >>> rb.sample()["desired_goal"].shape
         torch.Size([32, 2])
-        >>> rb.sampler.fits, rb.sampler.priorities()[1].shape
+        >>> mep.fits, mep.priorities()[1].shape
         (1, torch.Size([20]))
     """
 
@@ -154,7 +178,9 @@ class MEPSampler(Sampler):
         self,
         episode_length: int | None = None,
         *,
-        achieved_goal_key: NestedKey = "achieved_goal",
+        max_capacity: int | None = None,
+        keys: GoalKeys | None = None,
+        achieved_goal_key: NestedKey | None = None,
         n_components: int = 3,
         weight_concentration_prior_type: str = "dirichlet_process",
         fit_every: int = 5_000,
@@ -163,15 +189,25 @@ class MEPSampler(Sampler):
         rank_method: str = "dense",
         temperature: float = 1.0,
         mixture_kwargs: Mapping[str, Any] | None = None,
+        beta: float = 0.0,
+        eps: float = 1e-12,
+        device: torch.device | str | None = None,
         relabel: Relabel | None = None,
     ) -> None:
-        super().__init__()
         if fit_every < 1:
             raise ValueError(f"fit_every must be positive, got {fit_every}")
         if rank_method not in RANK_METHODS:
             raise ValueError(f"rank_method must be one of {RANK_METHODS}, got {rank_method!r}")
+        # alpha 1: the tree holds the probabilities themselves; float64: sums over a million slots stay exact.
+        super().__init__(max_capacity, alpha=1.0, beta=beta, eps=eps, dtype=torch.float64, device=device)
+        if relabel is not None:
+            warnings.warn(
+                "MEPSampler(relabel=...) is deprecated: use RFAABSampler(..., sampler=MEPSampler(...))",
+                DeprecationWarning,
+                stacklevel=2,
+            )
         self.episode_length = None if episode_length is None else int(episode_length)
-        self.next_achieved_key = unravel_key(("next", achieved_goal_key))
+        self.next_achieved_key = unravel_key(("next", resolve(keys, "achieved_goal", achieved_goal_key)))
         self.n_components = int(n_components)
         self.weight_concentration_prior_type = weight_concentration_prior_type
         self.fit_every = int(fit_every)
@@ -193,24 +229,49 @@ class MEPSampler(Sampler):
         # Surprises of the trajectories seen so far, by episode id (sorted), from the current mixture.
         self._scored_episode = torch.zeros(0, dtype=torch.long)
         self._scored_q = torch.zeros(0, dtype=torch.float64)
-        # The table of the last call: trajectory start slots, lengths, episode ids and probabilities.
+        # The table of the last refresh: trajectory start slots, lengths, episode ids and probabilities.
         self._start = torch.zeros(0, dtype=torch.long)
         self._length = torch.zeros(0, dtype=torch.long)
         self._episode = torch.zeros(0, dtype=torch.long)
         self._priority: torch.Tensor | None = None
         self._q: torch.Tensor | None = None
+        # The trees lag the storage after a write or a load; a due fit waits for more trajectories.
+        self._stale = True
+        self._too_few_to_fit = False
 
     @property
     def fitted(self) -> bool:
         return self.model is not None
 
-    # -- env steps: every transition the buffer receives ---------------------------------------------------
+    # -- the priority trees: sized by the storage when not given -----------------------------------------
+    def _init(self) -> None:
+        if self._max_capacity is None:
+            self._sum_tree = self._min_tree = None
+            self._max_priority = None
+            return
+        super()._init()
+
+    def _maybe_init_from_storage(self, storage: Storage | None) -> None:
+        if self._max_capacity is None:
+            if storage is None:
+                raise RuntimeError("MEPSampler(max_capacity=None) takes its size from the buffer's storage")
+            self._max_capacity = int(storage.max_size)
+            super()._init()
+        super()._maybe_init_from_storage(storage)
+
+    # -- env steps and writes ------------------------------------------------------------------------------
     def extend(self, index: torch.Tensor) -> None:
         # The writer returns one index per incoming transition (-1 while its episode is unfinished).
+        super().extend(index)
         self.env_steps += int(torch.as_tensor(index).numel())
 
     def add(self, index: int | torch.Tensor) -> None:
+        super().add(index)
         self.env_steps += int(torch.as_tensor(index).numel())
+
+    def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
+        # Written slots get their priority at the next sample, with every other slot's (the ranks move).
+        self._stale = True
 
     # -- trajectories ----------------------------------------------------------------------------------
     def trajectories(self, storage: TensorStorage) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -296,46 +357,65 @@ class MEPSampler(Sampler):
             q[new] = self._surprise(self._nll(storage, start[new], length[new]))
         return q
 
+    def _fit_due(self) -> bool:
+        return self.env_steps // self.fit_every > self._fit_period and not self._too_few_to_fit
+
     def _refresh(self, storage: TensorStorage) -> None:
+        """Refits if due, rescores, and rewrites the priority of every stored slot."""
         start, length, episode = self.trajectories(storage)
         self._start, self._length, self._episode = start, length, episode
         self._priority = self._q = None
         period = self.env_steps // self.fit_every
         q = None
-        if period > self._fit_period and start.shape[0] >= self.min_trajectories:
-            self._fit_period = period  # one attempt per period, failed or not
-            q = self._fit(storage, start, length)
+        self._too_few_to_fit = False
+        if period > self._fit_period:
+            if start.shape[0] >= self.min_trajectories:
+                self._fit_period = period  # one attempt per period, failed or not
+                q = self._fit(storage, start, length)
+            else:
+                self._too_few_to_fit = True  # until the next write
         if q is None and self.fitted:
             q = self._lookup(storage, start, length, episode)
-        if q is None:
-            return
-        order = torch.argsort(episode)
-        self._scored_episode, self._scored_q = episode[order], q[order]
-        self._q, self._priority = q, mep_priorities(q, self.rank_method, self.temperature)
+        if q is not None:
+            order = torch.argsort(episode)
+            self._scored_episode, self._scored_q = episode[order], q[order]
+            self._q, self._priority = q, mep_priorities(q, self.rank_method, self.temperature)
+        n = len(storage)
+        if self._priority is None:  # uniform over every stored slot
+            slot_priority = torch.ones(n, dtype=torch.float64, device=start.device)
+        else:
+            # p_i / L_i on each of trajectory i's slots, 0 (eps) elsewhere; scaled to average 1 over n slots.
+            per_step = self._priority * n / length
+            first = torch.repeat_interleave(torch.cumsum(length, 0) - length, length)
+            step = torch.arange(first.shape[0], device=start.device) - first
+            slot = torch.repeat_interleave(start, length) + step
+            slot_priority = torch.zeros(n, dtype=torch.float64, device=start.device)
+            slot_priority[slot] = torch.repeat_interleave(per_step, length)
+        super().update_priority(torch.arange(n, device=start.device), slot_priority, storage=storage)
+        self._stale = False
 
     # -- Sampler ---------------------------------------------------------------------------------------
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict[str, Any]]:
         if not isinstance(storage, TensorStorage):
             raise TypeError("MEPSampler needs a tensor storage (LazyTensorStorage or LazyMemmapStorage)")
-        n = len(storage)
-        if n == 0:
+        if len(storage) == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
         self.calls += 1
-        self._refresh(storage)
-        device = self._start.device
-        if self._priority is None:
-            index = torch.randint(n, (batch_size,), device=device)
+        self._maybe_init_from_storage(storage)
+        if self._stale or self._fit_due():
+            self._refresh(storage)
+        index, info = super().sample(storage, batch_size)
+        if self._beta == 0:  # all ones: no importance weights, as the reference
+            info.pop("priority_weight", None)
         else:
-            trajectory = torch.multinomial(self._priority, batch_size, replacement=True)
-            offset = (torch.rand(batch_size, device=device) * self._length[trajectory]).long()
-            offset = torch.minimum(offset, self._length[trajectory] - 1)
-            index = self._start[trajectory] + offset
-        info = self.relabel(storage, index) if self.relabel is not None else {}
+            info["priority_weight"] = info["priority_weight"].float()
+        if self.relabel is not None:
+            info.update(self.relabel(storage, index))
         return index, info
 
     def priorities(self) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-        """``(q, p)`` of the trajectories of the last :meth:`sample` call (in :meth:`trajectories` order):
-        their surprises (Eq. 31) and sampling probabilities; ``p`` is ``None`` while sampling is uniform."""
+        """``(q, p)`` of the trajectories at the last refresh (in :meth:`trajectories` order): their surprises
+        (Eq. 31) and sampling probabilities; ``p`` is ``None`` while sampling is uniform."""
         return self._q, self._priority
 
     def metrics(self) -> dict[str, float]:
@@ -349,9 +429,11 @@ class MEPSampler(Sampler):
 
     # -- state -----------------------------------------------------------------------------------------
     def _empty(self) -> None:
+        super()._empty()
         self._scored_episode = torch.zeros(0, dtype=torch.long)
         self._scored_q = torch.zeros(0, dtype=torch.float64)
         self._priority = self._q = None
+        self._stale = True
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -381,14 +463,15 @@ class MEPSampler(Sampler):
         self._scored_episode = state_dict["scored_episode"]
         self._scored_q = state_dict["scored_q"]
         self._priority = self._q = None
+        self._stale = True
 
     def dumps(self, path: str | Path) -> None:
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
-        torch.save(self.state_dict(), path / "mep_sampler.pt")
+        torch.save(self.state_dict(), path / MEP_FILE)
 
     def loads(self, path: str | Path) -> None:
-        self.load_state_dict(torch.load(Path(path) / "mep_sampler.pt", weights_only=False))
+        self.load_state_dict(torch.load(Path(path) / MEP_FILE, weights_only=False))
 
     def __repr__(self) -> str:
         return (

@@ -1,4 +1,4 @@
-"""The rfaab relabeling Sampler (appendix C, "Goal Relabeling")."""
+"""The rfaab relabeling Sampler (appendix C, "Goal Relabeling"), on top of any TorchRL sampler."""
 
 from __future__ import annotations
 
@@ -10,21 +10,24 @@ from typing import Any
 import torch
 from tensordict import NestedKey
 from tensordict.utils import unravel_key
-from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.data.replay_buffers.samplers import RandomSampler, Sampler
 from torchrl.data.replay_buffers.storages import Storage, TensorStorage
 
+from torchrl_mega.keys import GoalKeys, resolve
 from torchrl_mega.replay.ratios import GROUPS, RFAABRatios
 from torchrl_mega.replay.writer import STEPS_LEFT_KEY
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 GROUP_KEY = "rfaab_group"
+INNER_DIR = "inner"  # where dumps() puts the inner sampler's files
 
 
 class RFAABSampler(Sampler):
-    """Samples transitions uniformly and relabels their goals with the rfaab strategy.
+    """Relabels the goals of the transitions another sampler draws, with the rfaab strategy.
 
-    One categorical draw per row (i.e. one multinomial draw of the group sizes) splits the batch into
-    Real / Future / Actual / Achieved / Behavioural with the configured ratios:
+    The indices come from ``sampler`` (uniform by default; e.g. TorchRL's ``PrioritizedSampler`` or
+    ``SliceSampler``, or :class:`~torchrl_mega.replay.MEPSampler`). One categorical draw per row then splits
+    the batch into Real / Future / Actual / Achieved / Behavioural with the configured ratios:
 
     - real: keep the stored goal (the goal the policy pursued);
     - future: the achieved goal ``k = round(U * steps_left)`` transitions later in the same episode, i.e.
@@ -32,9 +35,16 @@ class RFAABSampler(Sampler):
     - actual / achieved / behavioural: a desired / achieved / behavioural goal drawn uniformly from all
       stored transitions (not from the same episode).
 
-    Every reward is then recomputed from ``(("next", achieved_goal_key), goal)`` with ``reward_fn``. The
-    relabeled goal, reward and termination flags are returned in the info dict, which
-    :class:`~torchrl.data.TensorDictReplayBuffer` writes into the sampled batch (root and ``"next"`` goal).
+    Every reward is then recomputed from ``(("next", achieved_goal), goal)`` with ``reward_fn``. The
+    relabeled goal, reward and termination flags are returned in the info dict, merged over the inner
+    sampler's (e.g. ``"priority_weight"``), which :class:`~torchrl.data.TensorDictReplayBuffer` writes into
+    the sampled batch. Where the inner sampler truncates (``("next", "truncated")``, e.g. at a slice end),
+    ``done`` stays set so that multi-step estimators stop there.
+
+    Everything the buffer and writers call on a sampler (``extend``, ``add``, ``mark_update``,
+    ``update_priority``, ``can_sample``, ``ran_out``, ``_empty``, the RNG, ...) is forwarded to ``sampler``,
+    so ``rb.update_priority(batch["index"], priority)`` reaches a prioritized inner sampler. (TorchRL's
+    ``rb.update_tensordict_priority`` only acts on a buffer whose sampler *is* a ``PrioritizedSampler``.)
 
     Args:
         ratios: an :class:`RFAABRatios`, a name such as ``"rfaab_1_4_3_1_1"`` or ``"future_4"``, or five
@@ -43,12 +53,18 @@ class RFAABSampler(Sampler):
             :class:`~torchrl_mega.envs.GoalEnvReward` around the env's vectorised ``compute_reward``.
 
     Keyword Args:
-        goal_key: the goal slot the networks read and relabeling rewrites. Defaults to ``"desired_goal"``.
+        sampler: draws the indices to relabel, any TorchRL sampler over a 1-D storage. Defaults to a
+            ``RandomSampler`` (uniform).
+        keys: the goal-env key layout; the per-key arguments below, where given, win over it.
+        goal_key: the goal slot the networks read and relabeling rewrites. Defaults to the layout's
+            ``desired_goal``.
         achieved_goal_key: the achieved-goal entry; its ``"next"`` value is the goal reached by the
-            transition. Defaults to ``"achieved_goal"``.
+            transition. Defaults to the layout's ``achieved_goal``.
         actual_goal_key: where the environment's own desired goal is stored; falls back to ``goal_key`` if the
-            storage has no such entry (e.g. no goal-selection transform). Defaults to ``"env_goal"``.
+            storage has no such entry (e.g. no goal-selection transform). Defaults to the layout's
+            ``env_goal``.
         behavioural_goal_key: the goal the policy pursued. Defaults to ``goal_key``.
+        reward_key, done_key, terminated_key: entries written under ``"next"``. Default to the layout's.
         terminate_on_success: "first visit success": a transition whose recomputed reward is the success
             reward ends bootstrapping (mazes). If ``False`` nothing is terminal ("never done", Fetch).
         success_reward: the reward of an achieved goal in the sparse -1 / 0 scheme. Defaults to ``0.0``.
@@ -58,21 +74,23 @@ class RFAABSampler(Sampler):
     Example:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
         >>> from torchrl_mega.replay import RFAABWriter
         >>> reward_fn = lambda ag, g: -((ag - g).norm(dim=-1) > 0.1).float()
-        >>> rb = TensorDictReplayBuffer(
-        ...     storage=LazyTensorStorage(1000), writer=RFAABWriter(),
-        ...     sampler=RFAABSampler("rfaab_1_4_3_1_1", reward_fn), batch_size=64)
+        >>> sampler = RFAABSampler("rfaab_1_4_3_1_1", reward_fn,
+        ...     sampler=PrioritizedSampler(1000, alpha=0.7, beta=0.5))
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1000), writer=RFAABWriter(),
+        ...     sampler=sampler, batch_size=64)
         >>> T = 10
         >>> done = torch.zeros(T, 1, dtype=torch.bool); done[-1] = True
         >>> ag = torch.randn(T, 2)
-        >>> _ = rb.extend(TensorDict({"achieved_goal": ag, "desired_goal": torch.zeros(T, 2),
+        >>> index = rb.extend(TensorDict({"achieved_goal": ag, "desired_goal": torch.zeros(T, 2),
         ...     "next": {"achieved_goal": ag + 1, "desired_goal": torch.zeros(T, 2), "done": done,
         ...              "reward": torch.zeros(T, 1)}}, [T]))
+        >>> rb.update_priority(index, torch.rand(T))
         >>> batch = rb.sample()
-        >>> batch["desired_goal"].shape, batch["next", "reward"].shape
-        (torch.Size([64, 2]), torch.Size([64, 1]))
+        >>> batch["desired_goal"].shape, batch["next", "reward"].shape, batch["priority_weight"].shape
+        (torch.Size([64, 2]), torch.Size([64, 1]), torch.Size([64]))
     """
 
     def __init__(
@@ -80,13 +98,15 @@ class RFAABSampler(Sampler):
         ratios: RFAABRatios | str | Sequence[float] = "rfaab_1_4_3_1_1",
         reward_fn: RewardFn | None = None,
         *,
-        goal_key: NestedKey = "desired_goal",
-        achieved_goal_key: NestedKey = "achieved_goal",
-        actual_goal_key: NestedKey = "env_goal",
+        sampler: Sampler | None = None,
+        keys: GoalKeys | None = None,
+        goal_key: NestedKey | None = None,
+        achieved_goal_key: NestedKey | None = None,
+        actual_goal_key: NestedKey | None = None,
         behavioural_goal_key: NestedKey | None = None,
-        reward_key: NestedKey = "reward",
-        done_key: NestedKey = "done",
-        terminated_key: NestedKey = "terminated",
+        reward_key: NestedKey | None = None,
+        done_key: NestedKey | None = None,
+        terminated_key: NestedKey | None = None,
         terminate_on_success: bool = False,
         success_reward: float = 0.0,
         future_only: bool = False,
@@ -94,44 +114,60 @@ class RFAABSampler(Sampler):
         super().__init__()
         if reward_fn is None:
             raise ValueError("RFAABSampler needs a reward_fn(achieved_goal, goal) to recompute rewards")
+        if sampler is not None and not isinstance(sampler, Sampler):
+            raise TypeError(f"sampler must be a torchrl Sampler, got {type(sampler).__name__}")
+        self.sampler = RandomSampler() if sampler is None else sampler
         if isinstance(ratios, (str, RFAABRatios)):
             self.ratios = RFAABRatios.parse(ratios)
         else:
             self.ratios = RFAABRatios(*ratios)
         self.reward_fn = reward_fn
-        self.goal_key = unravel_key(goal_key)
-        self.next_achieved_key = unravel_key(("next", achieved_goal_key))
-        self.actual_goal_key = unravel_key(actual_goal_key)
-        self.behavioural_goal_key = unravel_key(behavioural_goal_key or goal_key)
-        self.reward_key = unravel_key(("next", reward_key))
-        self.done_key = unravel_key(("next", done_key))
-        self.terminated_key = unravel_key(("next", terminated_key))
+        self.goal_key = resolve(keys, "desired_goal", goal_key)
+        self.next_achieved_key = unravel_key(("next", resolve(keys, "achieved_goal", achieved_goal_key)))
+        self.actual_goal_key = resolve(keys, "env_goal", actual_goal_key)
+        self.behavioural_goal_key = resolve(None, "desired_goal", behavioural_goal_key or self.goal_key)
+        self.reward_key = unravel_key(("next", resolve(keys, "reward", reward_key)))
+        self.done_key = unravel_key(("next", resolve(keys, "done", done_key)))
+        self.terminated_key = unravel_key(("next", resolve(keys, "terminated", terminated_key)))
+        # TorchRL's samplers mark where they cut a trajectory (SliceSampler: the slice ends) next to "done".
+        self.truncated_key = unravel_key((*self.done_key[:-1], "truncated"))
         self.terminate_on_success = terminate_on_success
         self.success_reward = success_reward
         self.future_only = future_only
         self._probs = torch.tensor(self.ratios.probs())
         self._future_probs = torch.tensor([0.0, 1.0, 0.0, 0.0, 0.0])
 
-    def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict[str, Any]]:
-        if not isinstance(storage, TensorStorage):
-            raise TypeError("RFAABSampler needs a tensor storage (LazyTensorStorage or LazyMemmapStorage)")
-        n = len(storage)
-        if n == 0:
+    # -- sampling ------------------------------------------------------------------------------------------
+    def sample(self, storage: Storage, batch_size: int) -> tuple[Any, dict[str, Any]]:
+        if not isinstance(storage, TensorStorage) or storage.ndim != 1:
+            raise TypeError(
+                "RFAABSampler needs a 1-D tensor storage (LazyTensorStorage or LazyMemmapStorage)"
+            )
+        if len(storage) == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
-        device = storage._storage.device or torch.device("cpu")
-        index = torch.randint(n, (batch_size,), device=device)
-        return index, self.relabel(storage, index)
+        index, info = self.sampler.sample(storage, batch_size)
+        # Slice samplers return a 1-tuple of indices; their "batch_time" layout a [slices, time] index.
+        flat = index[0] if isinstance(index, tuple) else index
+        shape = flat.shape
+        device = storage._storage.device or flat.device
+        relabeled = self.relabel(storage, flat.reshape(-1).to(device))
+        truncated = info.get(self.truncated_key)
+        info = dict(info)
+        for key, value in relabeled.items():
+            info[key] = value.reshape(*shape, *value.shape[1:])
+        if truncated is not None:
+            info[self.done_key] = info[self.done_key] | truncated.to(device, torch.bool)
+        return index, info
 
     def relabel(self, storage: Storage, index: torch.Tensor) -> dict[str, Any]:
-        """The rfaab goals, rewards and terminal flags of the stored transitions ``index``, as an info dict.
-
-        Usable on indices drawn by another sampler (e.g. :class:`~torchrl_mega.replay.MEPSampler`)."""
+        """The rfaab goals, rewards and terminal flags of the stored transitions ``index`` ``[B]``, as an info
+        dict. :meth:`sample` calls it on the inner sampler's indices."""
         data = storage._storage
         n = len(storage)
         batch_size = index.shape[0]
         device = index.device
         probs = (self._future_probs if self.future_only else self._probs).to(device)
-        group = torch.multinomial(probs, batch_size, replacement=True)
+        group = torch.multinomial(probs, batch_size, replacement=True, generator=self._rng)
 
         def field(key: NestedKey, idx: torch.Tensor) -> torch.Tensor:
             return data.get(key)[idx]
@@ -142,20 +178,22 @@ class RFAABSampler(Sampler):
         rows = (group == 1).nonzero().squeeze(-1)  # future
         if rows.numel():
             steps_left = field(STEPS_LEFT_KEY, index[rows]).squeeze(-1)
-            offset = torch.round(torch.rand(rows.numel(), device=device) * steps_left).long()
+            u = torch.rand(rows.numel(), device=device, generator=self._rng)
+            offset = torch.round(u * steps_left).long()
             goal[rows] = data.get(self.next_achieved_key)[index[rows] + offset].to(goal.dtype)
         actual_key = self.actual_goal_key if self.actual_goal_key in data.keys(True) else self.goal_key
         for g, key in ((2, actual_key), (3, self.next_achieved_key), (4, self.behavioural_goal_key)):
             rows = (group == g).nonzero().squeeze(-1)
             if rows.numel():
-                goal[rows] = field(key, torch.randint(n, (rows.numel(),), device=device)).to(goal.dtype)
+                source = torch.randint(n, (rows.numel(),), device=device, generator=self._rng)
+                goal[rows] = field(key, source).to(goal.dtype)
 
         reward = self.reward_fn(next_achieved, goal).to(goal.dtype).reshape(batch_size, 1)
         if self.terminate_on_success:
             terminated = reward >= self.success_reward
         else:
             terminated = torch.zeros(batch_size, 1, dtype=torch.bool, device=device)
-        info = {
+        return {
             self.goal_key: goal,
             unravel_key(("next", self.goal_key)): goal,
             self.reward_key: reward,
@@ -164,31 +202,104 @@ class RFAABSampler(Sampler):
             self.done_key: terminated,
             GROUP_KEY: group,
         }
-        return info
 
     def group_names(self) -> tuple[str, ...]:
         return GROUPS
 
+    # -- what the buffer and the writers call: the inner sampler's business ----------------------------------
+    @property
+    def _rng(self) -> torch.Generator | None:
+        return self.__dict__.get("_generator")
+
+    @_rng.setter
+    def _rng(self, generator: torch.Generator | None) -> None:
+        self.__dict__["_generator"] = generator
+        self.sampler._rng = generator
+
+    def add(self, index: int | torch.Tensor) -> None:
+        self.sampler.add(index)
+
+    def extend(self, index: torch.Tensor) -> None:
+        self.sampler.extend(index)
+
+    def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
+        self.sampler.mark_update(index, storage=storage)
+
+    def update_priority(
+        self,
+        index: int | torch.Tensor,
+        priority: float | torch.Tensor,
+        *,
+        storage: Storage | None = None,
+    ) -> dict | None:
+        return self.sampler.update_priority(index, priority, storage=storage)
+
+    @property
+    def default_priority(self) -> float | torch.Tensor:
+        return self.sampler.default_priority
+
+    def can_sample(self, storage: Storage, batch_size: int) -> bool:
+        return self.sampler.can_sample(storage, batch_size)
+
+    def _sampleable_count(self, storage: Storage, batch_size: int) -> int | torch.Tensor:
+        return self.sampler._sampleable_count(storage, batch_size)
+
+    def _set_sample_names(self, data):
+        return self.sampler._set_sample_names(data)
+
+    @property
+    def ran_out(self) -> bool:
+        return self.sampler.ran_out
+
+    @ran_out.setter
+    def ran_out(self, value: bool) -> None:
+        self.sampler.ran_out = value
+
+    @property
+    def _remaining_batches(self) -> int:
+        return self.sampler._remaining_batches
+
+    @property
+    def requires_shared_state(self) -> bool:
+        return self.sampler.requires_shared_state
+
+    def __getattr__(self, name: str) -> Any:
+        # Anything else (drop_last, reduction, an MEPSampler's fits...) is the inner sampler's. Only reached
+        # for missing attributes; "sampler" itself is missing while unpickling.
+        if name == "sampler" or name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.sampler, name)
+
+    # -- state ---------------------------------------------------------------------------------------------
     def _empty(self) -> None:
-        pass
+        self.sampler._empty()
 
     def state_dict(self) -> dict[str, Any]:
-        return {"future_only": self.future_only}
+        return {"future_only": self.future_only, "sampler": self.sampler.state_dict()}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.future_only = bool(state_dict.get("future_only", self.future_only))
+        if "sampler" in state_dict:  # state dicts from before relabeling composed have none
+            self.sampler.load_state_dict(state_dict["sampler"])
 
-    def dumps(self, path) -> None:
+    def dumps(self, path: str | Path) -> None:
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         with open(path / "sampler_metadata.json", "w") as f:
-            json.dump(self.state_dict(), f)
+            json.dump({"future_only": self.future_only}, f)
+        self.sampler.dumps(path / INNER_DIR)
 
-    def loads(self, path) -> None:
-        file = Path(path) / "sampler_metadata.json"
+    def loads(self, path: str | Path) -> None:
+        path = Path(path)
+        file = path / "sampler_metadata.json"
         if file.exists():  # buffers dumped before the sampler saved its state have none
             with open(file) as f:
-                self.load_state_dict(json.load(f))
+                self.future_only = bool(json.load(f).get("future_only", self.future_only))
+        # Dumps from before relabeling composed have no inner folder: a uniform sampler saved nothing, and a
+        # bare MEPSampler's files lie in ``path`` itself.
+        inner = path / INNER_DIR
+        self.sampler.loads(inner if inner.is_dir() else path)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}({self.ratios.name}, future_only={self.future_only})"
+        name = type(self).__name__
+        return f"{name}({self.ratios.name}, sampler={self.sampler!r}, future_only={self.future_only})"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,8 @@ import torch
 from tensordict import NestedKey, TensorDictBase
 from tensordict.utils import unravel_key
 from torchrl.data.replay_buffers.writers import Writer
+
+from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys
 
 EPISODE_KEY = "episode"
 STEP_KEY = "episode_step"
@@ -48,13 +51,17 @@ class RFAABWriter(Writer):
     right if the envs' own states were restored too).
 
     Args:
-        done_key: the key marking the last transition of an episode. Defaults to ``("next", "done")``.
-        keys: the entries to store (``done_key`` and the bookkeeping are always stored); entries a batch
-            lacks are skipped. ``None`` (default) stores everything the collector hands over, including the
-            transforms' per-step bookkeeping that learning never reads: naming the keys the loss and the
+        done_key: the key marking the last transition of an episode. Defaults to the layout's ``done`` under
+            ``"next"``: ``("next", "done")``.
+        store_keys: the entries to store (``done_key`` and the bookkeeping are always stored); entries a
+            batch lacks are skipped. ``None`` (default) stores everything the collector hands over, including
+            the transforms' per-step bookkeeping that learning never reads: naming the keys the loss and the
             relabeling read makes every replay sample gather fewer fields.
 
     Keyword Args:
+        keys: the goal-env key layout (:class:`~torchrl_mega.keys.GoalKeys`); ``done_key``, where given, wins
+            over it. A list of entries passed as ``keys`` is read as ``store_keys`` (this argument's meaning
+            before the layout existed; deprecated).
         num_envs: the number of parallel envs every batch must have (its leading dimension); ``None``
             (default) takes it from the first batch.
         traj_key: the collector's trajectory ids, used to detect interleaved episodes. Defaults to
@@ -75,16 +82,31 @@ class RFAABWriter(Writer):
 
     def __init__(
         self,
-        done_key: NestedKey = ("next", "done"),
-        keys: Sequence[NestedKey] | None = None,
+        done_key: NestedKey | None = None,
+        store_keys: Sequence[NestedKey] | None = None,
         *,
+        keys: GoalKeys | Sequence[NestedKey] | None = None,
         num_envs: int | None = None,
         traj_key: NestedKey = ("collector", "traj_ids"),
         continue_pending: bool = False,
     ) -> None:
         super().__init__()
-        self.done_key = done_key
-        self.keys = None if keys is None else list(dict.fromkeys(unravel_key(k) for k in (*keys, done_key)))
+        if keys is not None and not isinstance(keys, GoalKeys):
+            warnings.warn(
+                "RFAABWriter(keys=[...]) now takes the goal-env layout (GoalKeys); pass the entries to store "
+                "as store_keys=[...]",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            if store_keys is not None:
+                raise TypeError("RFAABWriter got both store_keys and a list of keys")
+            keys, store_keys = None, keys
+        self.done_key = unravel_key(done_key) if done_key is not None else (keys or DEFAULT_KEYS).next("done")
+        self.store_keys = (
+            None
+            if store_keys is None
+            else list(dict.fromkeys(unravel_key(k) for k in (*store_keys, self.done_key)))
+        )
         self.num_envs = None if num_envs is None else int(num_envs)
         self.traj_key = unravel_key(traj_key)
         self.continue_pending = bool(continue_pending)
@@ -116,7 +138,10 @@ class RFAABWriter(Writer):
             )
         self._check_trajectories(rows)
         # "index" is what the buffer writes back into incoming batches; it is not part of a transition.
-        rows = rows.exclude("index") if self.keys is None else rows.select(*self.keys, strict=False)
+        if self.store_keys is None:
+            rows = rows.exclude("index")
+        else:
+            rows = rows.select(*self.store_keys, strict=False)
         if not self._pending:
             self._pending = [[] for _ in range(rows.shape[0])]
         elif len(self._pending) != rows.shape[0]:
@@ -279,5 +304,5 @@ class RFAABWriter(Writer):
         self.load_state_dict({**meta, "pending": pending})
 
     def __repr__(self) -> str:
-        keys = "" if self.keys is None else f", keys={self.keys}"
+        keys = "" if self.store_keys is None else f", store_keys={self.store_keys}"
         return f"{type(self).__name__}(cursor={self._cursor}, episodes={self._episodes}{keys})"

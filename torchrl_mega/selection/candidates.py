@@ -2,7 +2,8 @@
 
 Every selector draws its goal candidates, and every density model its fitting sample, uniformly with
 replacement from the goals of all stored transitions (method details, "Goal selection"). The stored
-achieved goal of a transition is ``("next", "achieved_goal")``, the goal reached by it.
+achieved goal of a transition is ``("next", "achieved_goal")`` (``keys.next("achieved_goal")`` of a
+renamed :class:`~torchrl_mega.keys.GoalKeys` layout), the goal reached by it.
 """
 
 from __future__ import annotations
@@ -13,14 +14,18 @@ from tensordict.utils import unravel_key
 from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.storages import TensorStorage
 
-NEXT_ACHIEVED_KEY: NestedKey = ("next", "achieved_goal")
-BEHAVIOURAL_GOAL_KEY: NestedKey = "desired_goal"
-ENV_GOAL_KEY: NestedKey = "env_goal"
+from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys
+
+# the default layout's stored keys, kept for callers that name them directly
+NEXT_ACHIEVED_KEY: NestedKey = DEFAULT_KEYS.next("achieved_goal")
+BEHAVIOURAL_GOAL_KEY: NestedKey = DEFAULT_KEYS.desired_goal
+ENV_GOAL_KEY: NestedKey = DEFAULT_KEYS.env_goal
 
 __all__ = [
     "BEHAVIOURAL_GOAL_KEY",
     "ENV_GOAL_KEY",
     "NEXT_ACHIEVED_KEY",
+    "next_achieved_key",
     "num_stored",
     "sample_candidates",
     "sample_stored",
@@ -28,6 +33,20 @@ __all__ = [
     "stored",
     "stored_index",
 ]
+
+
+def next_achieved_key(keys: GoalKeys | None, given: NestedKey | None = None) -> NestedKey:
+    """The stored achieved goal (candidates, density samples): ``given`` if set, else the layout's
+    ``keys.next("achieved_goal")`` (``("next", "achieved_goal")`` when ``keys`` is None).
+
+    Example:
+        >>> from torchrl_mega.keys import GoalKeys
+        >>> next_achieved_key(GoalKeys(achieved_goal=("goals", "achieved")))
+        ('next', 'goals', 'achieved')
+        >>> next_achieved_key(GoalKeys(achieved_goal="ag"), given="other")
+        'other'
+    """
+    return unravel_key(given) if given is not None else (keys or DEFAULT_KEYS).next("achieved_goal")
 
 
 def num_stored(replay: ReplayBuffer) -> int:

@@ -8,13 +8,8 @@ from torch import nn
 from torchrl.data import ReplayBuffer
 
 from torchrl_mega.density import KDEDensity
-from torchrl_mega.selection.candidates import (
-    BEHAVIOURAL_GOAL_KEY,
-    NEXT_ACHIEVED_KEY,
-    num_stored,
-    sample_candidates,
-    sample_stored,
-)
+from torchrl_mega.keys import GoalKeys, resolve
+from torchrl_mega.selection.candidates import num_stored, sample_candidates, sample_stored
 from torchrl_mega.selection.cutoff import QCutoff
 from torchrl_mega.selection.entropy import expected_entropy_gain
 from torchrl_mega.selection.selectors import (
@@ -61,7 +56,10 @@ class EntropyGainSelector(CandidateSelector):
         conditional_fit_every: optimisation steps between refits of the two KDEs (the episode length ``T``).
         conditional_samples: pairs per refit. Defaults to 10,000.
         kernel, bandwidth: of the two KDEs. Default to Gaussian, 0.1.
-        behavioural_key: the stored behavioural goal. Defaults to ``"desired_goal"``.
+        candidate_key: the stored achieved goal (candidates, the pairs' second half). Defaults to
+            ``keys.next("achieved_goal")``.
+        behavioural_key: the stored behavioural goal. Defaults to ``keys.desired_goal``.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout the keys default from (default layout if None).
 
     Example:
         >>> import torch
@@ -90,13 +88,14 @@ class EntropyGainSelector(CandidateSelector):
         density: ReplayDensity,
         cutoff: QCutoff | None = None,
         num_candidates: int = 100,
-        candidate_key: NestedKey = NEXT_ACHIEVED_KEY,
+        candidate_key: NestedKey | None = None,
         num_achieved: int = 10,
         conditional_fit_every: int = 50,
         conditional_samples: int = 10_000,
         kernel: str = "gaussian",
         bandwidth: float = 0.1,
-        behavioural_key: NestedKey = BEHAVIOURAL_GOAL_KEY,
+        behavioural_key: NestedKey | None = None,
+        keys: GoalKeys | None = None,
     ) -> None:
         super().__init__(
             replay,
@@ -105,13 +104,14 @@ class EntropyGainSelector(CandidateSelector):
             cutoff=cutoff,
             num_candidates=num_candidates,
             candidate_key=candidate_key,
+            keys=keys,
         )
         if num_achieved < 1 or conditional_fit_every < 1 or conditional_samples < 1:
             raise ValueError("num_achieved, conditional_fit_every and conditional_samples must be positive")
         self.num_achieved = int(num_achieved)
         self.conditional_fit_every = int(conditional_fit_every)
         self.conditional_samples = int(conditional_samples)
-        self.behavioural_key = behavioural_key
+        self.behavioural_key = resolve(keys, "desired_goal", behavioural_key)
         device = density.device
         self.behavioural_density = KDEDensity(kernel=kernel, bandwidth=bandwidth).to(device)
         self.joint_density = KDEDensity(kernel=kernel, bandwidth=bandwidth).to(device)
@@ -133,7 +133,7 @@ class EntropyGainSelector(CandidateSelector):
         behavioural, achieved = sample_stored(
             self.replay,
             self.conditional_samples,
-            [self.behavioural_key, NEXT_ACHIEVED_KEY],
+            [self.behavioural_key, self.candidate_key],
             device=self.density.device,
         )
         self.behavioural_density.fit(behavioural)

@@ -1,26 +1,10 @@
 """Building selectors, density models and go-explore from (Hydra) config mappings.
 
-Config keys (``conf/selector/*.yaml``, ``conf/density/*.yaml``; every key has the default shown here, so a
-partial mapping works):
-
-selector (all): ``name`` (mega, omega, diverse, achieved, minq, goaldisc, entropy_gain, env),
-``cutoff`` (bool), ``go_explore`` (bool), ``num_candidates`` (100), ``cutoff_start`` (-3),
-``cutoff_window`` (10), ``cutoff_lower_at`` (0.7), ``cutoff_raise_at`` (0.3), ``cutoff_step`` (1).
-omega: ``bias`` (-3), ``kl_every`` (100), ``kl_samples`` (1000).
-goaldisc: ``train_every`` (250), ``batch_size`` (100), ``history`` (200), ``train_steps`` (1), ``lr`` (1e-3),
-``hidden`` and ``layer_norm`` (the critic's: ``conf/selector/goaldisc.yaml`` interpolates ``agent.hidden`` and
-``agent.layer_norm``; null: 3 x 512 with LayerNorm, the paper's critic).
-entropy_gain: ``num_achieved`` (10), ``conditional_fit_every`` (null: the episode length T),
-``conditional_samples`` (10000), ``kernel`` (null: the density's, else gaussian), ``bandwidth`` (null: the
-density's, else 0.1).
-
-density: ``name`` (kde, flow, rnd), ``fit_every``, ``fit_samples``, ``entropy_every`` (250),
-``entropy_samples`` (500); kde: ``kernel`` (gaussian), ``bandwidth`` (0.1); flow: ``num_transforms``
-(6), ``hidden_features`` ([256, 256]), ``lr`` (1e-3); rnd: ``hidden_features`` ([256, 256]),
-``out_features`` (128), ``lr`` (0.1), ``weight_decay`` (1e-5). Cadence defaults: kde every step on 10,000
-samples, flow every 2 steps on 1,000, rnd every step on 256.
-
-env (read): ``max_episode_steps`` (T), ``go_explore`` (the epsilon step, 0.1; 0.01 in Antmaze).
+The settings and their defaults are the schemas of :mod:`torchrl_mega.config` (``SelectorConfig``,
+``OMEGAConfig``, ``GoalDiscConfig``, ``EntropyGainConfig``; ``KDEConfig``, ``FlowConfig``, ``RNDConfig``): a
+partial mapping is completed with them, and a key they lack is an error. From the env config the factories
+read ``max_episode_steps`` (T: the cutoff's horizon, entropy gain's refit cadence; 50 if absent) and
+``go_explore`` (the epsilon step).
 """
 
 from __future__ import annotations
@@ -32,6 +16,7 @@ import torch
 from torch import nn
 from torchrl.data import ReplayBuffer
 
+from torchrl_mega.config import EnvConfig, structured
 from torchrl_mega.density import DensityModel, FlowDensity, KDEDensity, RNDDensity
 from torchrl_mega.selection.base import EnvGoalSelector, GoalSelector
 from torchrl_mega.selection.cutoff import QCutoff
@@ -50,7 +35,6 @@ from torchrl_mega.selection.selectors import (
 
 __all__ = [
     "DENSITIES",
-    "DENSITY_CADENCE",
     "SELECTORS",
     "make_cutoff",
     "make_density",
@@ -59,37 +43,22 @@ __all__ = [
     "make_selector",
 ]
 
-# Refit cadence of each density model (appendix C): (optimisation steps between fits, samples per fit).
-DENSITY_CADENCE: dict[str, tuple[int, int]] = {"kde": (1, 10_000), "flow": (2, 1_000), "rnd": (1, 256)}
-
-
-def _get(cfg: Mapping[str, Any] | None, key: str, default: Any) -> Any:
-    if cfg is None:
-        return default
-    value = cfg.get(key, default) if hasattr(cfg, "get") else getattr(cfg, key, default)
-    return default if value is None else value
-
 
 def _tuple(value: Any) -> tuple[int, ...]:
     return tuple(int(v) for v in value)
 
 
-DENSITIES: dict[str, Callable[[Mapping[str, Any], int], DensityModel]] = {
-    "kde": lambda cfg, dim: KDEDensity(
-        kernel=str(_get(cfg, "kernel", "gaussian")), bandwidth=float(_get(cfg, "bandwidth", 0.1))
-    ),
+DENSITIES: dict[str, Callable[[Any, int], DensityModel]] = {
+    "kde": lambda cfg, dim: KDEDensity(kernel=cfg.kernel, bandwidth=cfg.bandwidth),
     "flow": lambda cfg, dim: FlowDensity(
-        dim,
-        num_transforms=int(_get(cfg, "num_transforms", 6)),
-        hidden_features=_tuple(_get(cfg, "hidden_features", (256, 256))),
-        lr=float(_get(cfg, "lr", 1e-3)),
+        dim, num_transforms=cfg.num_transforms, hidden_features=_tuple(cfg.hidden_features), lr=cfg.lr
     ),
     "rnd": lambda cfg, dim: RNDDensity(
         dim,
-        hidden_features=_tuple(_get(cfg, "hidden_features", (256, 256))),
-        out_features=int(_get(cfg, "out_features", 128)),
-        lr=float(_get(cfg, "lr", 0.1)),
-        weight_decay=float(_get(cfg, "weight_decay", 1e-5)),
+        hidden_features=_tuple(cfg.hidden_features),
+        out_features=cfg.out_features,
+        lr=cfg.lr,
+        weight_decay=cfg.weight_decay,
     ),
 }
 
@@ -103,10 +72,8 @@ def make_density(
         >>> type(make_density({"name": "flow", "hidden_features": [32, 32]}, goal_dim=2)).__name__
         'FlowDensity'
     """
-    name = str(_get(cfg_density, "name", "kde"))
-    if name not in DENSITIES:
-        raise ValueError(f"unknown density {name!r}: choose one of {sorted(DENSITIES)} (conf/density/)")
-    return DENSITIES[name](cfg_density or {}, int(goal_dim)).to(device)
+    cfg = structured("density", cfg_density, default="kde")
+    return DENSITIES[cfg.name](cfg, int(goal_dim)).to(device)
 
 
 def make_replay_density(
@@ -116,58 +83,58 @@ def make_replay_density(
     device: torch.device | str = "cpu",
 ) -> ReplayDensity:
     """:func:`make_density` paired with its refit cadence (``fit_every``, ``fit_samples``) and entropy log."""
-    name = str(_get(cfg_density, "name", "kde"))
-    every, samples = DENSITY_CADENCE.get(name, (1, 10_000))
+    cfg = structured("density", cfg_density, default="kde")
     return ReplayDensity(
-        make_density(cfg_density, goal_dim, device),
+        make_density(cfg, goal_dim, device),
         replay,
-        fit_every=int(_get(cfg_density, "fit_every", every)),
-        fit_samples=int(_get(cfg_density, "fit_samples", samples)),
-        entropy_every=int(_get(cfg_density, "entropy_every", 250)),
-        entropy_samples=int(_get(cfg_density, "entropy_samples", 500)),
+        fit_every=cfg.fit_every,
+        fit_samples=cfg.fit_samples,
+        entropy_every=cfg.entropy_every,
+        entropy_samples=cfg.entropy_samples,
     )
 
 
 def make_cutoff(cfg_selector: Mapping[str, Any] | None, *, gamma: float, horizon: int) -> QCutoff:
-    """The :class:`QCutoff` with the selector config's ``cutoff_*`` parameters."""
+    """The :class:`QCutoff` with the selector config's ``cutoff_*`` parameters (default: MEGA's)."""
+    cfg = structured("selector", cfg_selector, default="mega")
     return QCutoff(
         gamma,
         horizon,
-        start=float(_get(cfg_selector, "cutoff_start", -3.0)),
-        window=int(_get(cfg_selector, "cutoff_window", 10)),
-        lower_at=float(_get(cfg_selector, "cutoff_lower_at", 0.7)),
-        raise_at=float(_get(cfg_selector, "cutoff_raise_at", 0.3)),
-        step=float(_get(cfg_selector, "cutoff_step", 1.0)),
+        start=cfg.cutoff_start,
+        window=cfg.cutoff_window,
+        lower_at=cfg.cutoff_lower_at,
+        raise_at=cfg.cutoff_raise_at,
+        step=cfg.cutoff_step,
     )
 
 
 def make_go_explore(
     cfg_selector: Mapping[str, Any] | None, env_cfg: Mapping[str, Any] | None
 ) -> GoExploreTransform | None:
-    """The go-explore transform if ``cfg_selector["go_explore"]`` (step ``env_cfg["go_explore"]``, 0.1),
-    else ``None``. Append it to the training env after the goal-selection transform."""
-    if not bool(_get(cfg_selector, "go_explore", False)):
+    """The go-explore transform if ``cfg_selector["go_explore"]`` (step ``env_cfg["go_explore"]``), else
+    ``None``. Append it to the training env after the goal-selection transform."""
+    if not structured("selector", cfg_selector, default="env").go_explore:
         return None
-    return GoExploreTransform(float(_get(env_cfg, "go_explore", 0.1)))
+    return GoExploreTransform(float((env_cfg or {}).get("go_explore", EnvConfig.go_explore)))
 
 
 # -- selectors ---------------------------------------------------------------------------------------------
-def _common(cfg: Mapping[str, Any], refs: dict[str, Any], *, default_cutoff: bool = True) -> dict[str, Any]:
+def _common(cfg: Any, refs: dict[str, Any]) -> dict[str, Any]:
     cutoff = None
-    if bool(_get(cfg, "cutoff", default_cutoff)):
+    if cfg.cutoff:
         agent = refs["agent"]
         if agent is None:
             raise ValueError("the cutoff needs the agent (its critic)")
         cutoff = make_cutoff(cfg, gamma=float(agent.loss.gamma), horizon=refs["horizon"])
-    return {"cutoff": cutoff, "num_candidates": int(_get(cfg, "num_candidates", 100))}
+    return {"cutoff": cutoff, "num_candidates": cfg.num_candidates}
 
 
 def _density(refs: dict[str, Any]) -> ReplayDensity:
     return make_replay_density(refs["density_cfg"], refs["replay"], refs["goal_dim"], refs["device"])
 
 
-def _env(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
-    if bool(_get(cfg, "cutoff", False)):
+def _env(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
+    if cfg.cutoff:
         raise ValueError(
             "selector=env pursues the env's goal and has no candidates for a cutoff to remove: "
             "set selector.cutoff=false (go-explore is available: selector.go_explore=true)"
@@ -175,53 +142,53 @@ def _env(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
     return EnvGoalSelector()
 
 
-def _mega(cls: type) -> Callable[[Mapping[str, Any], dict[str, Any]], GoalSelector]:
-    def build(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
+def _mega(cls: type) -> Callable[[Any, dict[str, Any]], GoalSelector]:
+    def build(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
         return cls(refs["replay"], refs["agent"], density=_density(refs), **_common(cfg, refs))
 
     return build
 
 
-def _achieved(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
+def _achieved(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
     return AchievedSelector(refs["replay"], refs["agent"], **_common(cfg, refs))
 
 
-def _minq(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
+def _minq(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
     return MinQSelector(refs["replay"], refs["agent"], **_common(cfg, refs))
 
 
-def _omega(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
+def _omega(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
     return OMEGASelector(
         refs["replay"],
         refs["agent"],
         density=_density(refs),
-        bias=float(_get(cfg, "bias", -3.0)),
-        kl_every=int(_get(cfg, "kl_every", 100)),
-        kl_samples=int(_get(cfg, "kl_samples", 1000)),
+        bias=cfg.bias,
+        kl_every=cfg.kl_every,
+        kl_samples=cfg.kl_samples,
         **_common(cfg, refs),
     )
 
 
-def _goaldisc(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
+def _goaldisc(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
     # The critic's shape comes from the config (plain values), never from the agent's modules.
     return GoalDiscSelector(
         refs["replay"],
         refs["agent"],
         obs_dim=refs["obs_dim"],
         goal_dim=refs["goal_dim"],
-        hidden=_tuple(_get(cfg, "hidden", (512, 512, 512))),
-        layer_norm=bool(_get(cfg, "layer_norm", True)),
+        hidden=_tuple(cfg.hidden),
+        layer_norm=cfg.layer_norm,
         device=refs["device"],
-        train_every=int(_get(cfg, "train_every", 250)),
-        batch_size=int(_get(cfg, "batch_size", 100)),
-        history=int(_get(cfg, "history", 200)),
-        train_steps=int(_get(cfg, "train_steps", 1)),
-        lr=float(_get(cfg, "lr", 1e-3)),
-        **_common(cfg, refs, default_cutoff=False),
+        train_every=cfg.train_every,
+        batch_size=cfg.batch_size,
+        history=cfg.history,
+        train_steps=cfg.train_steps,
+        lr=cfg.lr,
+        **_common(cfg, refs),
     )
 
 
-def _entropy_gain(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
+def _entropy_gain(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
     density = _density(refs)
     model = density.model
     kde = model if isinstance(model, KDEDensity) else None
@@ -229,16 +196,16 @@ def _entropy_gain(cfg: Mapping[str, Any], refs: dict[str, Any]) -> GoalSelector:
         refs["replay"],
         refs["agent"],
         density=density,
-        num_achieved=int(_get(cfg, "num_achieved", 10)),
-        conditional_fit_every=int(_get(cfg, "conditional_fit_every", refs["horizon"])),
-        conditional_samples=int(_get(cfg, "conditional_samples", 10_000)),
-        kernel=str(_get(cfg, "kernel", kde.kernel if kde is not None else "gaussian")),
-        bandwidth=float(_get(cfg, "bandwidth", kde.bandwidth if kde is not None else 0.1)),
+        num_achieved=cfg.num_achieved,
+        conditional_fit_every=cfg.conditional_fit_every or refs["horizon"],
+        conditional_samples=cfg.conditional_samples,
+        kernel=cfg.kernel or (kde.kernel if kde is not None else "gaussian"),
+        bandwidth=cfg.bandwidth or (kde.bandwidth if kde is not None else 0.1),
         **_common(cfg, refs),
     )
 
 
-SELECTORS: dict[str, Callable[[Mapping[str, Any], dict[str, Any]], GoalSelector]] = {
+SELECTORS: dict[str, Callable[[Any, dict[str, Any]], GoalSelector]] = {
     "env": _env,
     "mega": _mega(MEGASelector),
     "omega": _omega,
@@ -265,7 +232,8 @@ def make_selector(
     """The goal selector named by ``cfg_selector["name"]``.
 
     Args:
-        cfg_selector: the selector config (see the module docstring for its keys).
+        cfg_selector: the selector config: ``name`` and any settings of its schema
+            (:mod:`torchrl_mega.config`); the others keep their defaults.
 
     Keyword Args:
         replay: the training replay buffer (candidates, density fits).
@@ -287,17 +255,15 @@ def make_selector(
         >>> type(sel).__name__, sel.cutoff is None
         ('MEGASelector', True)
     """
-    name = str(_get(cfg_selector, "name", "env"))
-    if name not in SELECTORS:
-        raise ValueError(f"unknown selector {name!r}: choose one of {sorted(SELECTORS)} (conf/selector/)")
+    cfg = structured("selector", cfg_selector, default="env")
     refs = {
         "replay": replay,
         "agent": agent,
         "reward_fn": reward_fn,
         "density_cfg": density_cfg,
-        "horizon": int(_get(env_cfg, "max_episode_steps", 50)),
+        "horizon": int((env_cfg or {}).get("max_episode_steps") or 50),
         "obs_dim": int(obs_dim),
         "goal_dim": int(goal_dim),
         "device": torch.device(device) if device is not None else module_device(agent),
     }
-    return SELECTORS[name](cfg_selector, refs)
+    return SELECTORS[cfg.name](cfg, refs)

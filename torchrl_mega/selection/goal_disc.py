@@ -17,7 +17,7 @@ from torch import nn
 from torchrl.data import ReplayBuffer
 
 from torchrl_mega.agent.networks import make_mlp
-from torchrl_mega.selection.candidates import NEXT_ACHIEVED_KEY
+from torchrl_mega.keys import GoalKeys
 from torchrl_mega.selection.cutoff import QCutoff
 from torchrl_mega.selection.selectors import (
     Candidates,
@@ -69,7 +69,8 @@ class GoalDiscSelector(CandidateSelector):
         lr: Adam learning rate. Defaults to 1e-3.
         cutoff: optional :class:`QCutoff`.
         num_candidates: ``N``. Defaults to 100.
-        candidate_key: the stored entry candidates are drawn from. Defaults to the next achieved goal.
+        candidate_key: the stored entry candidates are drawn from. Defaults to ``keys.next("achieved_goal")``.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout ``candidate_key`` defaults from.
         device: where the discriminator lives. Defaults to the Q function's (CPU without one).
 
     Example:
@@ -101,11 +102,17 @@ class GoalDiscSelector(CandidateSelector):
         lr: float = 1e-3,
         cutoff: QCutoff | None = None,
         num_candidates: int = 100,
-        candidate_key: NestedKey = NEXT_ACHIEVED_KEY,
+        candidate_key: NestedKey | None = None,
+        keys: GoalKeys | None = None,
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__(
-            replay, q_function, cutoff=cutoff, num_candidates=num_candidates, candidate_key=candidate_key
+            replay,
+            q_function,
+            cutoff=cutoff,
+            num_candidates=num_candidates,
+            candidate_key=candidate_key,
+            keys=keys,
         )
         if min(train_every, batch_size, history, train_steps) < 1:
             raise ValueError("train_every, batch_size, history and train_steps must be positive")

@@ -10,14 +10,8 @@ from torch import nn
 from torchrl.data import ReplayBuffer
 
 from torchrl_mega.density import KDEDensity
-from torchrl_mega.selection.candidates import (
-    BEHAVIOURAL_GOAL_KEY,
-    ENV_GOAL_KEY,
-    NEXT_ACHIEVED_KEY,
-    num_stored,
-    sample_stored,
-    stored,
-)
+from torchrl_mega.keys import GoalKeys, resolve
+from torchrl_mega.selection.candidates import num_stored, sample_stored, stored
 from torchrl_mega.selection.cutoff import QCutoff
 from torchrl_mega.selection.selectors import Candidates, MEGASelector, QFunction, ReplayDensity, on_cadence
 
@@ -62,8 +56,10 @@ class OMEGASelector(MEGASelector):
         bias: ``b``. Defaults to -3.
         kl_every: optimisation steps between refits of ``p_dg`` (and alpha). Defaults to 100.
         kl_samples: desired goals per refit. Defaults to 1,000.
-        env_goal_key: where the buffer keeps the env's desired goals; falls back to ``"desired_goal"`` when
-            the transitions have no such entry. Defaults to ``"env_goal"``.
+        candidate_key: the stored entry candidates come from. Defaults to ``keys.next("achieved_goal")``.
+        env_goal_key: where the buffer keeps the env's desired goals; falls back to ``keys.desired_goal``
+            when the transitions have no such entry. Defaults to ``keys.env_goal``.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout the keys default from (default layout if None).
         kernel, bandwidth: of ``p_dg``. Default to the achieved-goal KDE's (Gaussian, 0.1 otherwise).
 
     Example:
@@ -81,11 +77,12 @@ class OMEGASelector(MEGASelector):
         density: ReplayDensity,
         cutoff: QCutoff | None = None,
         num_candidates: int = 100,
-        candidate_key: NestedKey = NEXT_ACHIEVED_KEY,
+        candidate_key: NestedKey | None = None,
         bias: float = -3.0,
         kl_every: int = 100,
         kl_samples: int = 1000,
-        env_goal_key: NestedKey = ENV_GOAL_KEY,
+        env_goal_key: NestedKey | None = None,
+        keys: GoalKeys | None = None,
         kernel: str | None = None,
         bandwidth: float | None = None,
     ) -> None:
@@ -96,13 +93,14 @@ class OMEGASelector(MEGASelector):
             cutoff=cutoff,
             num_candidates=num_candidates,
             candidate_key=candidate_key,
+            keys=keys,
         )
         if kl_every < 1 or kl_samples < 1:
             raise ValueError(f"kl_every and kl_samples must be positive, got {kl_every}, {kl_samples}")
         self.bias = float(bias)
         self.kl_every = int(kl_every)
         self.kl_samples = int(kl_samples)
-        self.env_goal_key = env_goal_key
+        self.env_goal_key = resolve(keys, "env_goal", env_goal_key)
         ag_model = density.model
         ag_kde = ag_model if isinstance(ag_model, KDEDensity) else None
         kernel = kernel or (ag_kde.kernel if ag_kde is not None else "gaussian")
@@ -128,7 +126,7 @@ class OMEGASelector(MEGASelector):
         try:
             stored(self.replay, key)
         except KeyError:
-            key = BEHAVIOURAL_GOAL_KEY  # no goal-selection transform: the stored goal is the env's
+            key = self.keys.desired_goal  # no goal-selection transform: the stored goal is the env's
         x = sample_stored(self.replay, self.kl_samples, key, device=self.density.device)
         stats = self.density.normalization()
         if stats is not None and self.dg_density.normalize:

@@ -21,9 +21,10 @@ from torch import nn
 from torchrl.data import ReplayBuffer
 
 from torchrl_mega.density import DensityModel, KDEDensity, OnlineDensityModel
+from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys
 from torchrl_mega.selection.base import GoalSelector
 from torchrl_mega.selection.candidates import (
-    NEXT_ACHIEVED_KEY,
+    next_achieved_key,
     num_stored,
     sample_candidates,
     sample_stored,
@@ -118,7 +119,8 @@ class ReplayDensity(nn.Module):
         replay: the replay buffer whose goals are modelled.
 
     Keyword Args:
-        key: the stored entry modelled. Defaults to ``("next", "achieved_goal")``.
+        key: the stored entry modelled. Defaults to the layout's ``keys.next("achieved_goal")``.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout ``key`` defaults from (default layout if None).
         fit_every: optimisation steps between fits (KDE 1, flow 2, RND 1).
         fit_samples: samples per fit (KDE 10,000, flow 1,000, RND 256), drawn uniformly with replacement.
         entropy_every: fits between entropy estimates. Defaults to 250.
@@ -145,7 +147,8 @@ class ReplayDensity(nn.Module):
         model: DensityModel,
         replay: ReplayBuffer,
         *,
-        key: NestedKey = NEXT_ACHIEVED_KEY,
+        key: NestedKey | None = None,
+        keys: GoalKeys | None = None,
         fit_every: int = 1,
         fit_samples: int = 10_000,
         entropy_every: int = 250,
@@ -156,7 +159,7 @@ class ReplayDensity(nn.Module):
             raise ValueError(f"fit_every and fit_samples must be positive, got {fit_every}, {fit_samples}")
         self.model = model
         self.replay = replay
-        self.key = key
+        self.key = next_achieved_key(keys, key)
         self.fit_every = int(fit_every)
         self.fit_samples = int(fit_samples)
         self.entropy_every = int(entropy_every)
@@ -369,6 +372,9 @@ class CandidateSelector(GoalSelector):
         >>> start = torch.zeros(1, 2)
         >>> Nearest(rb, num_candidates=500).select(start, torch.full((1, 2), 7.2), start)
         tensor([[6., 7.]])
+        >>> from torchrl_mega.keys import GoalKeys  # a renamed layout: candidates follow keys=
+        >>> Nearest(rb, keys=GoalKeys(achieved_goal=("goals", "achieved"))).candidate_key
+        ('next', 'goals', 'achieved')
 
     Args:
         replay: the replay buffer (candidates are its stored ``("next", "achieved_goal")``).
@@ -382,7 +388,10 @@ class CandidateSelector(GoalSelector):
         density: a :class:`ReplayDensity` (MEGA, OMEGA, Diverse, entropy gain).
         cutoff: a :class:`QCutoff`, or ``None`` to use every candidate (appendix D.4's ablation).
         num_candidates: ``N``. Defaults to 100.
-        candidate_key: the stored entry candidates come from. Defaults to ``("next", "achieved_goal")``.
+        candidate_key: the stored entry candidates come from. Defaults to the layout's
+            ``keys.next("achieved_goal")``.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout the stored keys default from (the default
+            layout if None); an explicit ``candidate_key`` (or a subclass's ``*_key``) wins over it.
     """
 
     uses_q: ClassVar[bool] = False  # needs Q-values even without a cutoff (MinQ)
@@ -400,7 +409,8 @@ class CandidateSelector(GoalSelector):
         density: ReplayDensity | None = None,
         cutoff: QCutoff | None = None,
         num_candidates: int = 100,
-        candidate_key: NestedKey = NEXT_ACHIEVED_KEY,
+        candidate_key: NestedKey | None = None,
+        keys: GoalKeys | None = None,
     ) -> None:
         super().__init__()
         if num_candidates < 1:
@@ -419,7 +429,8 @@ class CandidateSelector(GoalSelector):
         self.density = density
         self.cutoff = cutoff
         self.num_candidates = int(num_candidates)
-        self.candidate_key = candidate_key
+        self.keys = keys or DEFAULT_KEYS  # subclasses resolve their stored keys against it
+        self.candidate_key = next_achieved_key(keys, candidate_key)
         self.last: Candidates | None = None
         self._sums: dict[str, float] = defaultdict(float)
 

@@ -14,6 +14,7 @@ from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 from torchrl.envs.transforms.utils import _get_reset
 
+from torchrl_mega.keys import GoalKeys, resolve
 from torchrl_mega.selection.base import GoalSelector
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -84,13 +85,15 @@ class GoalSelectionTransform(Transform):
         reward_fn: ``(achieved_goal [n, G], goal [n, G]) -> reward [n, 1]`` with 0 meaning achieved.
 
     Keyword Args:
-        goal_key: the goal the policy reads. Defaults to ``"desired_goal"``.
-        env_goal_key: where the env's desired goal is kept. Defaults to ``"env_goal"``.
-        achieved_goal_key: Defaults to ``"achieved_goal"``.
-        observation_key: Defaults to ``"observation"``.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout the five keys below default from (the default
+            layout if None); an explicit ``*_key`` wins over it.
+        goal_key: the goal the policy reads. Defaults to ``keys.desired_goal``.
+        env_goal_key: where the env's desired goal is kept. Defaults to ``keys.env_goal``.
+        achieved_goal_key: Defaults to ``keys.achieved_goal``.
+        observation_key: Defaults to ``keys.observation``.
         reached_key, count_key, success_key: names of the tracking entries.
         done_key: the done entry that ends episodes; its level's reset entry of the parent env marks partial
-            resets. Defaults to ``"done"``.
+            resets. Defaults to ``keys.done``.
         success_reward: reward of an achieved goal. Defaults to 0.
         ended_episode_candidates: hand the just-ended episode's achieved goals to the selector at a reset.
             Defaults to ``True``.
@@ -108,6 +111,22 @@ class GoalSelectionTransform(Transform):
         (True, torch.Size([2, 3, 1]))
         >>> "goal_reached_count" in env.full_state_spec.keys()  # per-env state: partial resets see it
         True
+
+    Another layout is named once, in a :class:`~torchrl_mega.keys.GoalKeys` (here the batched PointMaze's
+    entries renamed by :func:`~torchrl_mega.envs.goal_env.rename_goal_keys`):
+
+        >>> from torchrl_mega.envs import BatchedPointMazeEnv
+        >>> from torchrl_mega.envs.goal_env import rename_goal_keys
+        >>> from torchrl_mega.keys import GoalKeys
+        >>> keys = GoalKeys(
+        ...     observation="obs", achieved_goal=("goals", "achieved"), desired_goal=("goals", "goal")
+        ... )
+        >>> env = BatchedPointMazeEnv(2, seed=0).append_transform(rename_goal_keys(keys))
+        >>> reward = GoalEnvReward("torchrl_mega/PointMaze-v0")
+        >>> env = env.append_transform(GoalSelectionTransform(EnvGoalSelector(), reward, keys=keys))
+        >>> td = env.rollout(3)
+        >>> bool((td["goals", "goal"] == td["env_goal"]).all()), td["next", "goal_reached"].shape
+        (True, torch.Size([2, 3, 1]))
     """
 
     def __init__(
@@ -115,17 +134,23 @@ class GoalSelectionTransform(Transform):
         selector: GoalSelector,
         reward_fn: RewardFn,
         *,
-        goal_key: NestedKey = "desired_goal",
-        env_goal_key: NestedKey = "env_goal",
-        achieved_goal_key: NestedKey = "achieved_goal",
-        observation_key: NestedKey = "observation",
+        keys: GoalKeys | None = None,
+        goal_key: NestedKey | None = None,
+        env_goal_key: NestedKey | None = None,
+        achieved_goal_key: NestedKey | None = None,
+        observation_key: NestedKey | None = None,
         reached_key: NestedKey = "goal_reached",
         count_key: NestedKey = "goal_reached_count",
         success_key: NestedKey = "intrinsic_success",
-        done_key: NestedKey = "done",
+        done_key: NestedKey | None = None,
         success_reward: float = 0.0,
         ended_episode_candidates: bool = True,
     ) -> None:
+        goal_key = resolve(keys, "desired_goal", goal_key)
+        env_goal_key = resolve(keys, "env_goal", env_goal_key)
+        achieved_goal_key = resolve(keys, "achieved_goal", achieved_goal_key)
+        observation_key = resolve(keys, "observation", observation_key)
+        done_key = resolve(keys, "done", done_key)
         super().__init__(
             in_keys=[goal_key, achieved_goal_key, observation_key],
             out_keys=[goal_key, env_goal_key, reached_key, count_key, success_key],

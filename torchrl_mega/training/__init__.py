@@ -41,7 +41,13 @@ from torchrl_mega.training.progress import (
     truncate_scalar_logs,
 )
 from torchrl_mega.training.schedule import OptimizationSchedule
-from torchrl_mega.training.setup import RESUMABLE, RunFinished, apply_resume_changes, setup_run
+from torchrl_mega.training.setup import (
+    RESUMABLE,
+    RunFinished,
+    apply_resume_changes,
+    compose_config,
+    setup_run,
+)
 from torchrl_mega.training.timing import PhaseTimer
 
 __all__ = [
@@ -60,6 +66,7 @@ __all__ = [
     "RunStopped",
     "apply_resume_changes",
     "check_finite",
+    "compose_config",
     "desired_goal_coverage",
     "divergence_advice",
     "evaluate",

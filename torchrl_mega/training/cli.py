@@ -3,7 +3,10 @@
 The overrides are read with Hydra's own parser (sweeps, ``glob()``, ``range()``, ``shuffle()``, ``sort()``,
 lists and ``+``/``++``/``~`` all as Hydra reads them); what it cannot parse is left to Hydra's own error.
 What is checked is what Hydra would report as a traceback, or only after writing into the run directory:
-group choices, ``relabel=`` names, missing Hydra plugins, ``resume=`` targets, and the run directory.
+group choices, settings against their schemas (:mod:`torchrl_mega.config`: a misspelt or ``+``-added key,
+a value of the wrong type), ``relabel=`` names, missing Hydra plugins, ``resume=`` targets, and the run
+directory. An integral float given to an integer setting (``train.total_steps=1e6``) is passed on as the
+integer (:func:`normalize_overrides`).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import importlib.util
 import re
 import sys
 import tempfile
+import typing
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,7 +23,10 @@ from typing import Any
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import ChoiceSweep, Glob, Override
 from hydra.errors import HydraException
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
+from torchrl_mega import config as schemas
 from torchrl_mega.replay import RFAABRatios
 from torchrl_mega.training.checkpoint import MissingCheckpointError, find_checkpoint
 from torchrl_mega.training.guard import run_dir_problem
@@ -47,9 +54,13 @@ def check_overrides(argv: Sequence[str], conf_dir: str | Path) -> str | None:
     conf_dir = Path(conf_dir)
     groups = {p.name for p in conf_dir.iterdir() if p.is_dir() and p.name != "hydra"}
     parsed = [o for o in map(_parse, argv) if o is not None]
+    choices = {o.key_or_group: _values(o) for o in parsed if o.key_or_group in groups}
     for override in parsed:
         key = override.key_or_group
         values = _values(override)
+        if key not in groups and not override.is_hydra_override() and key not in ("resume", "hydra"):
+            if message := _check_setting(override, choices):
+                return message
         if key in groups:
             options = sorted(p.stem for p in (conf_dir / key).glob("*.yaml"))
             if isinstance(override.value(), Glob):  # a sweep over the options it matches
@@ -84,6 +95,90 @@ def check_overrides(argv: Sequence[str], conf_dir: str | Path) -> str | None:
                 except MissingCheckpointError as err:
                     return str(err)
     return _check_run_dir(parsed, multirun=any(arg in _MULTIRUN for arg in argv))
+
+
+def _schema_field(key: str, choices: dict[str, list[str]]) -> tuple[type | None, str, str | None]:
+    """``(schema, its field, error)`` for a dotted key: the dataclass holding the setting (``None`` when the
+    key is free-form or its group's option is not known here) or a one-line error for a key no schema has."""
+    parts = key.split(".")
+    schema: type = schemas.TrainConfig
+    for depth, part in enumerate(parts):
+        prefix = ".".join(parts[:depth])
+        if prefix in schemas.FREE_FORM:
+            return None, part, None
+        hints = schemas.field_types(schema)
+        if part not in hints:
+            known = [f"{prefix}.{k}" if prefix else k for k in hints]
+            return None, part, f"{key}: not a setting ({schemas.did_you_mean(key, known)})"
+        if depth == len(parts) - 1:
+            return schema, part, None
+        hint = hints[part]
+        if depth == 0 and part in schemas.GROUP_SCHEMAS:
+            options = schemas.GROUP_SCHEMAS[part]
+            explicit = [n for n in choices.get(part, []) if n in options]
+            names = explicit or list(options)  # else the option comes from the defaults or a preset
+            setting = parts[1]
+            holders = [n for n in names if setting in schemas.field_types(options[n])]
+            lacking = [n for n in names if n not in holders]
+            if not holders or (explicit and lacking):
+                known = sorted({f"{part}.{k}" for n in lacking for k in schemas.field_types(options[n])})
+                which = f"{part}={','.join(lacking)}" if explicit else f"any {part}"
+                return None, setting, f"{key}: not a setting of {which} ({schemas.did_you_mean(key, known)})"
+            types = {schemas.field_types(options[n])[setting] for n in holders}
+            if len(parts) > 2 or len(types) > 1:
+                return None, setting, None  # nested, or typed differently by the options: Hydra checks
+            schema = options[holders[0]]
+            continue
+        if not isinstance(hint, type) or not hasattr(hint, "__dataclass_fields__"):
+            return None, part, None  # below a leaf or a mapping: Hydra says what is wrong
+        schema = hint
+    return None, parts[-1], None
+
+
+def _check_setting(override: Override, choices: dict[str, list[str]]) -> str | None:
+    """A key no schema has, or a value its field's type refuses, as one line."""
+    key = override.key_or_group
+    schema, name, error = _schema_field(key, choices)
+    if error or schema is None or override.is_delete():
+        return error
+    value = override.value()
+    items = value.list if isinstance(value, ChoiceSweep) else [value]
+    node = OmegaConf.structured(schema)
+    for item in items:
+        if not isinstance(item, bool | int | float | str | list) or (isinstance(item, str) and "${" in item):
+            continue  # range(), interval(), null, interpolations: Hydra's to check
+        try:
+            node[name] = item
+        except OmegaConfBaseException as err:
+            reason = str(err).splitlines()[0]
+            if isinstance(item, float) and item.is_integer():
+                reason += f": write {key}={int(item)}"
+            text = override.input_line.split("=", 1)[1] if len(items) == 1 else _show(item)
+            return f"{key}={text}: {reason}"
+    return None
+
+
+def _show(value: Any) -> str:
+    return str(value).replace(" ", "") if isinstance(value, list) else str(value)
+
+
+def normalize_overrides(argv: Sequence[str]) -> list[str]:
+    """``argv`` with each integral float given to an integer setting written as that integer
+    (``train.total_steps=1e6`` -> ``train.total_steps=1000000``): the typed config would refuse the float."""
+    out = []
+    for arg in argv:
+        override = _parse(arg)
+        value = override.value() if override is not None and not override.is_sweep_override() else None
+        if isinstance(value, float) and value.is_integer():
+            schema, name, _ = _schema_field(override.key_or_group, {})
+            if schema is not None and _is_int(schemas.field_types(schema).get(name)):
+                arg = arg[: arg.index("=") + 1] + str(int(value))
+        out.append(arg)
+    return out
+
+
+def _is_int(hint: Any) -> bool:
+    return hint is int or (int in typing.get_args(hint) and float not in typing.get_args(hint))
 
 
 def _parse(arg: str) -> Override | None:
@@ -144,7 +239,13 @@ def _missing_plugin(name: str) -> str | None:
 
 
 def exit_on_bad_overrides(conf_dir: str | Path, argv: Sequence[str] | None = None) -> None:
-    message = check_overrides(sys.argv[1:] if argv is None else argv, conf_dir)
+    """Exits with status 2 and one line for a bad override; otherwise (``argv`` None: ``sys.argv``) passes
+    integral floats of integer settings on as integers (:func:`normalize_overrides`)."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    args = normalize_overrides(args)
+    message = check_overrides(args, conf_dir)
     if message:
         print(f"error: {message}", file=sys.stderr)
         sys.exit(2)
+    if argv is None:
+        sys.argv[1:] = args

@@ -21,6 +21,7 @@ from torchrl_mega.agent import (
     ObsGoalNormalizer,
     make_actor_critic,
 )
+from torchrl_mega.config import check_config
 from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
 from torchrl_mega.replay import MEPSampler, RFAABRatios, RFAABSampler, RFAABWriter
 from torchrl_mega.selection import GoalSelectionTransform, GoalSelector
@@ -33,13 +34,13 @@ class ConfigError(ValueError):
 
 
 def _env_kwargs(cfg: DictConfig) -> dict[str, Any]:
-    kwargs = OmegaConf.to_container(cfg.env.kwargs, resolve=True) if cfg.env.get("kwargs") else {}
+    kwargs = OmegaConf.to_container(cfg.env.kwargs, resolve=True) if cfg.env.kwargs else {}
     return {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()}
 
 
 def make_reward_fn(cfg: DictConfig) -> GoalEnvReward:
     """The env's vectorised ``compute_reward`` as a torch function."""
-    return GoalEnvReward(cfg.env.id, offset=cfg.env.get("reward_offset"), **_env_kwargs(cfg))
+    return GoalEnvReward(cfg.env.id, offset=cfg.env.reward_offset, **_env_kwargs(cfg))
 
 
 def _env_factory(cfg: DictConfig) -> Callable[[], EnvBase]:
@@ -56,7 +57,7 @@ def make_env(cfg: DictConfig, num_envs: int, device: str = "cpu") -> EnvBase:
     ParallelEnv; set ``train.parallel=true`` for ParallelEnv on bigger machines), or, with ``env.batched``
     (PointMaze's default), one native batched env on ``device`` (:class:`BatchedPointMazeEnv`: same specs,
     one vectorised torch step for all envs; ``train.parallel`` does not apply to it)."""
-    if cfg.env.get("batched", False):
+    if cfg.env.batched:
         from torchrl_mega.envs.pointmaze_torchrl import BatchedPointMazeEnv
 
         if cfg.env.id != "torchrl_mega/PointMaze-v0":
@@ -74,7 +75,7 @@ def make_env(cfg: DictConfig, num_envs: int, device: str = "cpu") -> EnvBase:
             num_envs, device=device, max_episode_steps=int(cfg.env.max_episode_steps), **kwargs
         )
     make = _env_factory(cfg)
-    if cfg.train.get("parallel", False):
+    if cfg.train.parallel:
         from torchrl.envs import ParallelEnv
 
         env = ParallelEnv(num_envs, make)
@@ -99,7 +100,7 @@ def make_train_env(cfg: DictConfig, selector: GoalSelector, reward_fn) -> Transf
 
 
 def _replay_keys(cfg: DictConfig) -> list[tuple[str, ...]] | None:
-    keys = cfg.train.get("replay_keys")
+    keys = cfg.train.replay_keys
     return None if keys is None else [tuple(str(k).split(".")) for k in keys]
 
 
@@ -127,7 +128,7 @@ def _check_replay_keys(cfg: DictConfig, env: EnvBase) -> None:
 def make_eval_env(cfg: DictConfig) -> EnvBase:
     """Evaluation envs: the plain goal env, whose policy input is the env's desired goal (a batched env is
     made on ``cfg.device`` itself, where the actor is)."""
-    batched = bool(cfg.env.get("batched", False))
+    batched = cfg.env.batched
     env = make_env(cfg, cfg.train.eval_envs, device=str(cfg.device) if batched else "cpu")
     env.set_seed(int(cfg.seed) + 10_000)
     if str(cfg.device) != "cpu" and not batched:  # the actor lives on the device; the simulator on the host
@@ -150,8 +151,8 @@ def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
         layer_norm=bool(a.layer_norm),
         normalizer=ObsGoalNormalizer(
             spec["observation"].shape[-1] + spec["desired_goal"].shape[-1],
-            eps=float(a.get("norm_eps", 1e-8)),
-            std_min=float(a.get("norm_std_min", 0.0)),
+            eps=a.norm_eps,
+            std_min=a.norm_std_min,
         ),
     )
     actor, critic = actor.to(cfg.device), critic.to(cfg.device)
@@ -181,15 +182,21 @@ def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
 
 
 def make_relabeler(cfg: DictConfig, reward_fn) -> RFAABSampler:
-    """The rfaab relabeling sampler of ``cfg.relabel`` (future-only until ``train.relabel_warmup_steps``)."""
+    """The replay's sampler: rfaab relabeling of ``cfg.relabel`` (future-only until
+    ``train.relabel_warmup_steps``) on uniform draws or, with ``train.mep=true``, on MEP's trajectory
+    priorities (a TorchRL ``PrioritizedSampler``)."""
     try:
         ratios = RFAABRatios.parse(cfg.relabel)
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    mep = None
+    if cfg.train.mep:
+        mep = MEPSampler(int(cfg.env.max_episode_steps), max_capacity=replay_capacity(cfg))
     return RFAABSampler(
         ratios,
         reward_fn,
-        terminate_on_success=bool(cfg.env.terminate_on_success),
+        sampler=mep,
+        terminate_on_success=cfg.env.terminate_on_success,
         future_only=cfg.train.relabel_warmup_steps > 0,
     )
 
@@ -229,52 +236,39 @@ _NUMBERS: dict[str, tuple[bool, str, Callable[[float], bool]]] = {
     "agent.norm_std_min": (False, ">= 0", lambda v: 0 <= v < math.inf),
 }
 _NULLABLE = ("torch_threads", "train.buffer_size", "agent.grad_clip")
-_FLAGS = (
-    "train.parallel",
-    "train.mep",
-    "train.replay_on_device",
-    "train.checkpoint_replay",
-    "train.progress",
-    "train.timing",
-    "agent.layer_norm",
-    "agent.clip_target",
-    "env.terminate_on_success",
-    "env.batched",
-)
 # what train.py can return to a sweeper (its run summary's keys)
 OBJECTIVES = ("test_success", "best_test_success", "mean_test_success")
 _ABSENT = object()
 
 
 def validate_config(cfg: DictConfig) -> None:
-    """Checks the type and range of every numeric setting, the flags, the network widths and the objective,
-    and that the budget stores an episode per training env; raises a one-line :class:`ConfigError` naming
-    the first bad value. Integral floats (``train.total_steps=1e6``) are accepted and stored as integers.
+    """Checks every key against the schemas (:func:`torchrl_mega.config.check_config`: Hydra's ``+key=``
+    adds keys even to typed configs), the range of every numeric setting, the network widths and the
+    objective, and that the budget stores an episode per training env; raises a one-line
+    :class:`ConfigError` naming the first bad value. (Types are the schemas' to enforce, when Hydra
+    composes the config.)
     """
+    try:
+        check_config(cfg)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     for key, (integer, words, within) in _NUMBERS.items():
         value = OmegaConf.select(cfg, key, default=_ABSENT)
         if value is _ABSENT or (value is None and key in _NULLABLE):
             continue
-        if integer and isinstance(value, float) and value.is_integer():
-            value = int(value)
-            OmegaConf.update(cfg, key, value)
         number = isinstance(value, int) if integer else isinstance(value, int | float)
         if isinstance(value, bool) or not number or not within(value):  # (NaN fails every range)
             null = " or null" if key in _NULLABLE else ""
             raise ConfigError(
                 f"{key}={value!r}: must be {'an integer' if integer else 'a number'} {words}{null}"
             )
-    for key in _FLAGS:
-        value = OmegaConf.select(cfg, key, default=False)
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}={value!r}: must be true or false")
     hidden = cfg.agent.hidden
     widths = OmegaConf.to_container(hidden) if OmegaConf.is_list(hidden) else None
     if not widths or not all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths):
         raise ConfigError(
             f"agent.hidden={widths or hidden!r}: must be a list of layer widths >= 1, e.g. [256,256]"
         )
-    objective = cfg.train.get("objective", "test_success")
+    objective = cfg.train.objective
     if objective not in OBJECTIVES:
         raise ConfigError(f"train.objective={objective!r}: choose one of {', '.join(OBJECTIVES)}")
     train, episodes = cfg.train, cfg.train.num_envs * cfg.env.max_episode_steps
@@ -298,17 +292,14 @@ def replay_capacity(cfg: DictConfig) -> int:
 
 
 def make_replay(cfg: DictConfig, relabeler: RFAABSampler) -> TensorDictReplayBuffer:
-    """The replay buffer: episode Writer over a tensor storage, sampled uniformly with rfaab relabeling, or
-    (``train.mep=true``) by MEP's trajectory priorities with the same relabeling."""
+    """The replay buffer: the episode Writer over a tensor storage, sampled by ``relabeler``
+    (:func:`make_relabeler`)."""
     size = replay_capacity(cfg)  # (when a run outgrows it, the oldest episodes are overwritten)
-    sampler = relabeler
-    if cfg.train.get("mep", False):
-        sampler = MEPSampler(int(cfg.env.max_episode_steps), relabel=relabeler.relabel)
-    storage_device = cfg.device if cfg.train.get("replay_on_device", False) else "cpu"
+    storage_device = cfg.device if cfg.train.replay_on_device else "cpu"
     return TensorDictReplayBuffer(
         storage=LazyTensorStorage(int(size), device=storage_device),
-        sampler=sampler,
-        writer=RFAABWriter(keys=_replay_keys(cfg)),  # train.replay_keys: what learning reads
+        sampler=relabeler,
+        writer=RFAABWriter(store_keys=_replay_keys(cfg)),  # train.replay_keys: what learning reads
         batch_size=int(cfg.train.batch_size),
     )
 
@@ -361,7 +352,7 @@ def make_logger(cfg: DictConfig, run_dir: Path, step: int = 0) -> Logger:
     backend = cfg.logger.backend
     kwargs: dict[str, Any] = {}
     if backend == "wandb":
-        kwargs["wandb_kwargs"] = dict(cfg.logger.get("wandb_kwargs") or {})
+        kwargs["wandb_kwargs"] = dict(cfg.logger.wandb_kwargs or {})
     try:
         if backend == "csv":
             truncate_scalar_logs(Path(run_dir) / "logs", step)
@@ -378,6 +369,6 @@ def make_timer(cfg: DictConfig, train_env: EnvBase, env_steps: int = 0) -> Phase
     transform = train_env.transform
     transforms = list(transform) if isinstance(transform, Compose) else [transform]
     select = next(t for t in transforms if isinstance(t, GoalSelectionTransform))
-    timer = PhaseTimer(enabled=bool(cfg.train.get("timing", False)), device=cfg.device, env_steps=env_steps)
+    timer = PhaseTimer(enabled=cfg.train.timing, device=cfg.device, env_steps=env_steps)
     timer.time_calls(select.selector, "select", "selection", inside="env")  # resets run in the collector
     return timer

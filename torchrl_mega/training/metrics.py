@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import torch
+from tensordict import NestedKey
 from torchrl.data import ReplayBuffer
 
-from torchrl_mega.selection.candidates import NEXT_ACHIEVED_KEY, sample_stored, stored
+from torchrl_mega.keys import GoalKeys, resolve
+from torchrl_mega.selection.candidates import next_achieved_key, sample_stored, stored
 
 
 @torch.no_grad()
@@ -15,7 +17,8 @@ def desired_goal_coverage(
     *,
     num_desired: int = 100,
     num_achieved: int = 10_000,
-    env_goal_key: str = "env_goal",
+    keys: GoalKeys | None = None,
+    env_goal_key: NestedKey | None = None,
     success_reward: float = 0.0,
 ) -> float:
     """Fraction of the desired-goal distribution covered by achieved goals.
@@ -24,6 +27,18 @@ def desired_goal_coverage(
     when at least one of ``num_achieved`` stored achieved goals would have achieved it under the env's own
     reward (so "covered" means "within the success region"). An estimate of how much of the region the
     agent has visited, whatever it pursues.
+
+    Args:
+        replay: the replay buffer (over a tensor storage).
+        reward_fn: ``(achieved_goal [M, G], goal [M, G]) -> reward [M, 1]``, the env's reward.
+
+    Keyword Args:
+        num_desired: desired goals drawn. Defaults to 100.
+        num_achieved: achieved goals they are checked against (all stored if fewer). Defaults to 10,000.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout the stored keys default from: the env's goals
+            at ``keys.env_goal``, the achieved goals at ``keys.next("achieved_goal")``.
+        env_goal_key: where the env's desired goals are stored. Defaults to ``keys.env_goal``.
+        success_reward: reward of an achieved goal. Defaults to 0.
 
     Example:
         >>> import torch
@@ -38,10 +53,11 @@ def desired_goal_coverage(
     """
     if len(replay) == 0:
         return 0.0
-    desired = sample_stored(replay, num_desired, env_goal_key)
-    achieved = stored(replay, NEXT_ACHIEVED_KEY)
+    achieved_key = next_achieved_key(keys)
+    desired = sample_stored(replay, num_desired, resolve(keys, "env_goal", env_goal_key))
+    achieved = stored(replay, achieved_key)
     if achieved.shape[0] > num_achieved:
-        achieved = sample_stored(replay, num_achieved, NEXT_ACHIEVED_KEY)
+        achieved = sample_stored(replay, num_achieved, achieved_key)
     n, m = desired.shape[0], achieved.shape[0]
     pairs_g = desired[:, None].expand(n, m, desired.shape[-1]).reshape(n * m, -1)
     pairs_a = achieved[None].expand(n, m, achieved.shape[-1]).reshape(n * m, -1)

@@ -15,6 +15,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_mega.agent import GoalConditionedAgent
+from torchrl_mega.config import structure_config
 from torchrl_mega.training.checkpoint import find_checkpoint
 from torchrl_mega.training.factories import ConfigError, replay_capacity, validate_config
 from torchrl_mega.training.guard import holds_checkpoint, requeued, run_dir_problem
@@ -109,7 +110,10 @@ def resume_config(
     (``ablation=``, ``+experiment=``) must change nothing that differs from the run. Anything else is refused
     in one line that lists each difference.
     """
-    saved = OmegaConf.create(state["config"])
+    try:  # on today's schemas: settings added since the run was saved get their defaults
+        saved = structure_config(state["config"])
+    except ValueError as err:
+        raise ConfigError(f"resume={run_dir}: the checkpoint's config: {err}") from None
     changes, refused = {}, []
     for key, new, explicit in _requested(cfg, overrides, conf_dir):
         old = _value(saved, key)
@@ -181,12 +185,24 @@ def _requested(cfg: DictConfig, overrides: Sequence[str], conf_dir: Path) -> lis
     return requested
 
 
-def _compose(overrides: Sequence[str], conf_dir: Path) -> DictConfig:
-    overrides = list(overrides)
+def compose_config(*overrides: str, conf_dir: str | Path = CONF_DIR) -> DictConfig:
+    """The run config ``python train.py <overrides>`` would get, composed by Hydra from ``conf/`` on the
+    schemas of :mod:`torchrl_mega.config` (for notebooks, scripts and tests; inside a running Hydra app it
+    composes with that app's search path).
+
+    Example:
+        >>> cfg = compose_config("env=pointmaze", "selector=omega")
+        >>> cfg.selector.bias, cfg.env.terminate_on_success, cfg.train.total_steps
+        (-3.0, True, 2500000)
+    """
     if GlobalHydra.instance().is_initialized():  # inside train.py's Hydra app (or a test's compose)
-        return compose("config", overrides=overrides)
-    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
-        return compose("config", overrides=overrides)
+        return compose("config", overrides=list(overrides))
+    with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+def _compose(overrides: Sequence[str], conf_dir: Path) -> DictConfig:
+    return compose_config(*overrides, conf_dir=conf_dir)
 
 
 def _leaves(cfg: DictConfig) -> dict[str, Any]:
