@@ -365,7 +365,7 @@ def test_factories_use_the_batched_env_for_pointmaze() -> None:
     assert serial.full_observation_spec == env.full_observation_spec
     assert not _cfg("env=fetch_reach").env.get("batched", False)
     with pytest.raises(ConfigError, match="only torchrl_mega/PointMaze-v0"):
-        make_env(_cfg("env=point_maze_umaze", "+env.batched=true"), 2)
+        make_env(_cfg("env=point_maze_umaze", "env.batched=true"), 2)
     with pytest.raises(ConfigError, match="render_mode"):
         make_env(_cfg("env=pointmaze", "+env.kwargs.render_mode=rgb_array"), 2)
     with warnings.catch_warnings():
