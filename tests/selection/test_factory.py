@@ -102,9 +102,7 @@ def test_partial_mappings_get_the_schema_defaults_and_unknown_keys_fail(pointmaz
     selector = build(pointmaze_replay, agent, {"name": "omega"}, {"name": "flow"})
     assert selector.num_candidates == 100 and selector.bias == -3.0
     assert (selector.density.fit_every, selector.density.fit_samples) == (2, 1000)
-    with pytest.raises(
-        ValueError, match=r"selector\.num_candidate: not a setting of selector=mega \(did"
-    ):
+    with pytest.raises(ValueError, match=r"selector\.num_candidate: not a setting of selector=mega \(did"):
         build(pointmaze_replay, agent, {"name": "mega", "num_candidate": 5}, None)
     with pytest.raises(ValueError, match=r"density=kde: .*could not be converted"):
         make_density({"name": "kde", "bandwidth": "wide"}, 2)
