@@ -8,6 +8,7 @@ from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
 
+from tests.selection.test_layout_keys import KEYS  # one renamed layout for every layout test
 from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, make_actor_critic
 from torchrl_mega.density import KDEDensity
 from torchrl_mega.envs import BatchedPointMazeEnv, GoalEnvReward
@@ -22,12 +23,6 @@ from torchrl_mega.selection import (
 )
 from torchrl_mega.training.metrics import desired_goal_coverage
 
-KEYS = GoalKeys(
-    observation="obs",
-    achieved_goal=("goals", "achieved"),
-    desired_goal=("goals", "desired"),
-    env_goal=("goals", "env"),
-)
 # today's spelling of the same layout: one argument per key and component
 PER_KEY = {
     "transform": {
