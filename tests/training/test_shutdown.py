@@ -144,6 +144,7 @@ def test_resuming_a_finished_run_says_so(continued, tmp_path):
 
 
 def test_sigint_is_a_stop_request_not_a_traceback(tmp_path):
+    before = signal.getsignal(signal.SIGINT)  # Python's default_int_handler; SIG_IGN in a background job
     with RunGuard(tmp_path) as guard:
         os.kill(os.getpid(), signal.SIGINT)
         time.sleep(0.01)
@@ -154,7 +155,7 @@ def test_sigint_is_a_stop_request_not_a_traceback(tmp_path):
         and f"SIGINT at env step 123, checkpoint saved; continue with: python train.py resume={tmp_path}"
         == str(stop)
     )
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
 
 
 def test_a_launchers_handler_runs_after_the_checkpoint(tmp_path):
