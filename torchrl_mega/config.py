@@ -273,8 +273,8 @@ GROUP_SCHEMAS: dict[str, dict[str, type]] = {
 
 def register_configs() -> None:
     """Stores the schemas in Hydra's ``ConfigStore``: ``base_config`` (the root) and ``schema_<name>`` in
-    each group, which ``conf/`` files list first in their defaults. Idempotent; ``train.py`` and
-    :func:`torchrl_mega.training.compose_config` call it."""
+    each group, which ``conf/`` files list first in their defaults. Idempotent; importing this module calls
+    it (``train.py`` and :func:`torchrl_mega.training.compose_config` import it)."""
     from hydra.core.config_store import ConfigStore
 
     store = ConfigStore.instance()

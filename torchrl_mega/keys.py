@@ -69,3 +69,11 @@ def resolve(keys: GoalKeys | None, name: str, given: NestedKey | None) -> Nested
     if given is not None:
         return unravel_key(given)
     return getattr(keys or DEFAULT_KEYS, name)
+
+
+def resolve_next(keys: GoalKeys | None, name: str, given: NestedKey | None) -> NestedKey:
+    """As :func:`resolve`, for an entry read under ``"next"``: ``given`` (the whole key) if set, else the
+    layout's ``keys.next(name)``."""
+    if given is not None:
+        return unravel_key(given)
+    return (keys or DEFAULT_KEYS).next(name)

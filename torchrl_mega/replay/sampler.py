@@ -125,7 +125,7 @@ class RFAABSampler(Sampler):
         self.goal_key = resolve(keys, "desired_goal", goal_key)
         self.next_achieved_key = unravel_key(("next", resolve(keys, "achieved_goal", achieved_goal_key)))
         self.actual_goal_key = resolve(keys, "env_goal", actual_goal_key)
-        self.behavioural_goal_key = resolve(None, "desired_goal", behavioural_goal_key or self.goal_key)
+        self.behavioural_goal_key = unravel_key(behavioural_goal_key or self.goal_key)
         self.reward_key = unravel_key(("next", resolve(keys, "reward", reward_key)))
         self.done_key = unravel_key(("next", resolve(keys, "done", done_key)))
         self.terminated_key = unravel_key(("next", resolve(keys, "terminated", terminated_key)))

@@ -13,7 +13,7 @@ from tensordict import NestedKey, TensorDictBase
 from tensordict.utils import unravel_key
 from torchrl.data.replay_buffers.writers import Writer
 
-from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys
+from torchrl_mega.keys import GoalKeys, resolve_next
 
 EPISODE_KEY = "episode"
 STEP_KEY = "episode_step"
@@ -101,7 +101,7 @@ class RFAABWriter(Writer):
             if store_keys is not None:
                 raise TypeError("RFAABWriter got both store_keys and a list of keys")
             keys, store_keys = None, keys
-        self.done_key = unravel_key(done_key) if done_key is not None else (keys or DEFAULT_KEYS).next("done")
+        self.done_key = resolve_next(keys, "done", done_key)
         self.store_keys = (
             None
             if store_keys is None

@@ -14,7 +14,7 @@ from tensordict.utils import unravel_key
 from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.storages import TensorStorage
 
-from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys
+from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys, resolve_next
 
 # the default layout's stored keys, kept for callers that name them directly
 NEXT_ACHIEVED_KEY: NestedKey = DEFAULT_KEYS.next("achieved_goal")
@@ -46,7 +46,7 @@ def next_achieved_key(keys: GoalKeys | None, given: NestedKey | None = None) -> 
         >>> next_achieved_key(GoalKeys(achieved_goal="ag"), given="other")
         'other'
     """
-    return unravel_key(given) if given is not None else (keys or DEFAULT_KEYS).next("achieved_goal")
+    return resolve_next(keys, "achieved_goal", given)
 
 
 def num_stored(replay: ReplayBuffer) -> int:

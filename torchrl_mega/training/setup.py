@@ -176,7 +176,7 @@ def _requested(cfg: DictConfig, overrides: Sequence[str], conf_dir: Path) -> lis
             requested.append((names[0], _value(cfg, names[0]), False))
             continue
         # a global preset: what it changes in this command, the other overrides alike
-        without = _leaves(_compose([o for o in overrides if o != raw], conf_dir))
+        without = _leaves(compose_config(*(o for o in overrides if o != raw), conf_dir=conf_dir))
         for key, value in _leaves(cfg).items():
             if without.get(key, _ABSENT) != value and not any(
                 key == e or key.startswith(f"{e}.") for e in explicit
@@ -199,10 +199,6 @@ def compose_config(*overrides: str, conf_dir: str | Path = CONF_DIR) -> DictConf
         return compose("config", overrides=list(overrides))
     with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base="1.3"):
         return compose("config", overrides=list(overrides))
-
-
-def _compose(overrides: Sequence[str], conf_dir: Path) -> DictConfig:
-    return compose_config(*overrides, conf_dir=conf_dir)
 
 
 def _leaves(cfg: DictConfig) -> dict[str, Any]:
