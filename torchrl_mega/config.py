@@ -167,6 +167,9 @@ class DDPGConfig:
     action_noise: float = 0.1  # Gaussian, in units of max_action
     epsilon: float = 0.1  # epsilon-random actions (go-explore adds to it per env)
     policy_delay: int = 1
+    fused_adam: bool = (
+        True  # Adam's fused kernel (float-rounding equal to its loop); false: foreach, bit-equal
+    )
     norm_eps: float = 1e-8  # normaliser: z-score with sqrt(var + norm_eps) ...
     # ... floored at this std (Plappert et al.'s floor; the paper's code has none): without it a goal
     # coordinate the env never varies (FetchPush's heights) is scaled by 1e4 and relabeled goals stop

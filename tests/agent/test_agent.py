@@ -146,3 +146,16 @@ def test_exploration_policy_noise_scales_with_max_action():
     clean = actor(td.clone())["action"]
     diff = (noisy - clean)[(clean.abs() < 4).all(-1)]
     assert abs(float(diff.std()) - 0.5) < 0.05
+
+
+@pytest.mark.parametrize("saved_fused", [False, True])
+def test_loaded_optimiser_state_keeps_this_agents_adam_kernel(saved_fused):
+    saved = make_agent("ddpg", fused=saved_fused)
+    saved.update(batch())
+    agent = make_agent("ddpg", fused=not saved_fused)
+    agent.load_state_dict(saved.state_dict())
+    for optim in (agent.actor_optim, agent.critic_optim):
+        assert optim.param_groups[0]["fused"] is (not saved_fused or None)
+        assert optim.param_groups[0]["foreach"] is (saved_fused or None)
+    agent.update(batch())  # the loaded step counts work with this agent's kernel
+    assert int(agent.optim_steps) == 2

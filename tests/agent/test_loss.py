@@ -105,3 +105,83 @@ def test_make_value_estimator_honours_value_type():
         loss.make_value_estimator(ValueEstimators.TDLambda)
     with pytest.raises(TypeError, match="gamma only"):
         loss.make_value_estimator(lmbda=0.9)
+
+
+def _stream(steps, B=64, seed=1):
+    """Replay-like batches: -1 / 0 rewards, some terminal transitions."""
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(steps):
+        td = batch(B)
+        for key in ("observation", "desired_goal", "action", ("next", "observation"), ("next", "desired_goal")):
+            td[key] = torch.randn(td[key].shape, generator=g)
+        td["next", "reward"] = -(torch.rand(B, 1, generator=g) < 0.8).float()
+        td["next", "terminated"] = torch.rand(B, 1, generator=g) < 0.1
+        yield td
+
+
+def _losses(direct, fused, steps=2000, loop_adam=False):
+    from torchrl_mega.agent import GoalConditionedAgent
+
+    torch.manual_seed(0)
+    actor, critic, norm = make_actor_critic(3, 2, 2, 1.0, hidden=(32, 32))
+    agent = GoalConditionedAgent(actor, critic, norm, GoalDDPGLoss(actor, critic, direct=direct), fused=fused)
+    if loop_adam:  # Adam's per-parameter loop, the optimiser before the fast update
+        agent.actor_optim = torch.optim.Adam(agent.actor_params, lr=1e-3)
+        agent.critic_optim = torch.optim.Adam(agent.critic_params, lr=1e-3)
+    out = []
+    for td in _stream(steps):
+        m = agent.update(td)
+        out.append(torch.stack([m["loss_critic"], m["loss_actor"], m["q_target"], td["td_error"].sum()]))
+    return torch.stack(out)
+
+
+def test_fast_update_learns_what_torchrls_path_learns_over_2000_steps():
+    """The direct loss path and Adam's multi-tensor kernel change no number over 2,000 optimisation steps;
+    Adam's fused kernel changes them only by float rounding."""
+    before = _losses(direct=False, fused=False, loop_adam=True)
+    assert torch.equal(_losses(direct=True, fused=False), before)
+    torch.testing.assert_close(_losses(direct=True, fused=True), before, rtol=1e-4, atol=1e-5)
+
+
+def test_direct_path_weights_reduces_and_writes_td_error_as_torchrls():
+    torch.manual_seed(0)
+    actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+    direct, generic = GoalDDPGLoss(actor, critic, reduction="sum"), GoalDDPGLoss(actor, critic, direct=False)
+    generic.reduction = "sum"
+    generic.load_state_dict(direct.state_dict())
+    assert direct._direct_ok() and not generic._direct_ok()
+    data = batch(32, terminated=True)
+    data["next", "terminated"][:16] = False
+    data["priority_weight"] = torch.rand(32)
+    a, b = data.clone(), data.clone()
+    (lc_a, info_a), (lc_b, info_b) = direct.critic_loss(a), generic.critic_loss(b)
+    assert torch.equal(lc_a, lc_b) and torch.equal(a["td_error"], b["td_error"])
+    for key in ("pred_value", "target_value", "target_value_max", "pred_value_max"):
+        assert torch.equal(info_a[key], info_b[key]), key
+    (la_a, ia), (la_b, ib) = direct.actor_loss(a), generic.actor_loss(b)
+    assert torch.equal(la_a, la_b) and torch.equal(ia["action_penalty"], ib["action_penalty"])
+
+
+def test_direct_path_falls_back_where_it_does_not_apply():
+    from tensordict.nn import TensorDictSequential
+
+    actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+    loss = GoalDDPGLoss(actor, TensorDictSequential(critic))  # not a plain module: TorchRL's path
+    assert not loss._direct_ok()
+    critic_loss, _ = loss.critic_loss(batch())
+    assert critic_loss.isfinite()
+
+
+def test_param_slots_put_the_modules_own_parameters_back_on_error():
+    from torchrl_mega.agent.loss import ParamSlots
+
+    actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+    loss = GoalDDPGLoss(actor, critic)
+    slots = ParamSlots(loss.actor_network, list(loss.actor_network_params.keys(True, True)))
+    own = loss.actor_network.module.net[0].weight
+    target = loss.target_actor_network_params.get(("module", "net", "0", "weight"))
+    with pytest.raises(RuntimeError, match="inside"):
+        with slots.swapped(loss.target_actor_network_params):
+            assert loss.actor_network.module.net[0].weight is target
+            raise RuntimeError("inside")
+    assert loss.actor_network.module.net[0].weight is own

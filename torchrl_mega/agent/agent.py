@@ -38,6 +38,10 @@ class GoalConditionedAgent(nn.Module):
         tau: Polyak coefficient. Defaults to 0.05.
         target_update_every: optimisation steps between target updates. Defaults to 40.
         policy_delay: critic steps per actor step (TD3: 2). Defaults to 1.
+        fused: Adam's fused kernel (the numbers of Adam's default per-parameter loop within float rounding:
+            ~1e-6 relative after 2,000 steps), else its multi-tensor ``foreach`` kernel (bit for bit the
+            default's numbers, a little slower). Both beat the per-parameter loop on CPU and GPU
+            (docs/RESULTS.md, "Speed"). Defaults to ``True``.
     """
 
     def __init__(
@@ -52,6 +56,7 @@ class GoalConditionedAgent(nn.Module):
         tau: float = 0.05,
         target_update_every: int = 40,
         policy_delay: int = 1,
+        fused: bool = True,
     ) -> None:
         super().__init__()
         self.actor = actor
@@ -63,8 +68,9 @@ class GoalConditionedAgent(nn.Module):
         self.policy_delay = int(policy_delay)
         self.actor_params = list(loss.actor_network_params.values(True, True))
         self.critic_params = list(self._critic_params().values(True, True))
-        self.actor_optim = torch.optim.Adam(self.actor_params, lr=lr)
-        self.critic_optim = torch.optim.Adam(self.critic_params, lr=lr)
+        impl = {"fused": True} if fused else {"foreach": True}
+        self.actor_optim = torch.optim.Adam(self.actor_params, lr=lr, **impl)
+        self.critic_optim = torch.optim.Adam(self.critic_params, lr=lr, **impl)
         self.target_updater = SoftUpdate(loss, tau=tau)
         self.register_buffer("optim_steps", torch.zeros((), dtype=torch.long))
 
@@ -102,9 +108,8 @@ class GoalConditionedAgent(nn.Module):
         self.actor_optim.zero_grad(set_to_none=True)
         (critic_loss if actor_loss is None else critic_loss + actor_loss).backward()
         if self.grad_clip is not None:
-            torch.nn.utils.clip_grad_value_(self.critic_params, self.grad_clip)
-            if actor_loss is not None:
-                torch.nn.utils.clip_grad_value_(self.actor_params, self.grad_clip)
+            clipped = self.critic_params if actor_loss is None else self.critic_params + self.actor_params
+            torch.nn.utils.clip_grad_value_(clipped, self.grad_clip, foreach=True)
         self.critic_optim.step()
         if actor_loss is not None:
             self.actor_optim.step()
@@ -162,6 +167,15 @@ class GoalConditionedAgent(nn.Module):
 
     def load_state_dict(self, state_dict: dict[str, Any], strict: bool = True):  # type: ignore[override]
         result = super().load_state_dict(state_dict["modules"], strict=strict)
-        self.actor_optim.load_state_dict(state_dict["actor_optim"])
-        self.critic_optim.load_state_dict(state_dict["critic_optim"])
+        for optim, key in ((self.actor_optim, "actor_optim"), (self.critic_optim, "critic_optim")):
+            impl = {k: optim.param_groups[0][k] for k in ("foreach", "fused")}
+            optim.load_state_dict(state_dict[key])
+            for (
+                group
+            ) in optim.param_groups:  # a saved state brings its kernel choice along: keep this agent's
+                group.update(impl)
+                for p in group["params"] if impl["fused"] else ():
+                    state = optim.state.get(p, {})
+                    if "step" in state:  # the fused kernel reads its step count on the parameters' device
+                        state["step"] = torch.as_tensor(state["step"], dtype=torch.float32, device=p.device)
         return result

@@ -11,8 +11,14 @@ TorchRL's :class:`~torchrl.objectives.DDPGLoss` and :class:`~torchrl.objectives.
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
 from torchrl.objectives import DDPGLoss, TD3Loss
 from torchrl.objectives.utils import ValueEstimators
 from torchrl.objectives.value import TD0Estimator
@@ -39,6 +45,45 @@ class ClippedTD0Estimator(TD0Estimator):
         if self.min_return is None and self.max_return is None:
             return value
         return value.clamp(self.min_return, self.max_return)
+
+
+class ParamSlots:
+    """Where the leaves of a flat parameter TensorDict live in a module, looked up once.
+
+    :meth:`swapped` puts other tensors (target or detached parameters) in those slots for a ``with`` block and
+    puts the module's own back afterwards, also on an exception: what ``TensorDict.to_module`` does as a
+    context manager, without its general machinery (~100 us a call at 2 x 256; this ~20 us, most of it reading
+    the leaves).
+
+    Args:
+        module: the module the keys are relative to (a loss's ``actor_network``, say).
+        keys: the leaf keys of the parameter TensorDict, e.g. ``("module", "net", "0", "weight")``.
+    """
+
+    def __init__(self, module: nn.Module, keys: Sequence[tuple[str, ...]]) -> None:
+        self.keys = [tuple(k) for k in keys]
+        self.slots: list[tuple[dict, str]] = []
+        for key in self.keys:
+            owner = module.get_submodule(".".join(key[:-1]))
+            store = owner._parameters if key[-1] in owner._parameters else owner._buffers
+            self.slots.append((store, key[-1]))
+
+    @contextmanager
+    def swapped(self, params: TensorDictBase) -> Iterator[None]:
+        tensors = [params.get(k) for k in self.keys]
+        originals = [store[name] for store, name in self.slots]
+        try:
+            for (store, name), tensor in zip(self.slots, tensors, strict=True):
+                store[name] = tensor
+            yield
+        finally:
+            for (store, name), tensor in zip(self.slots, originals, strict=True):
+                store[name] = tensor
+
+
+def _plain(module: nn.Module) -> bool:
+    """A TensorDictModule whose wrapped module maps its in_keys' tensors to its one out_key's tensor."""
+    return type(module) is TensorDictModule and len(module.out_keys) == 1
 
 
 def return_bounds(gamma: float, clip_target: bool) -> tuple[float | None, float | None]:
@@ -107,6 +152,10 @@ class _GoalLossMixin:
         weights = self._maybe_get_priority_weight(tensordict)
         return self._reduce_loss(per_sample, tensordict=tensordict, weights=weights)
 
+    def _actor_result(self, q: torch.Tensor, action: torch.Tensor, tensordict: TensorDictBase):
+        loss = self._actor_objective(q, action, tensordict)
+        return loss, {"action_penalty": self.action_penalty(action).detach(), "q_pi": q.detach().mean()}
+
 
 class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
     """DDPG with a target actor, clipped targets and the action l2 penalty.
@@ -123,6 +172,14 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         reduction: ``"mean"`` (default), ``"sum"`` or ``"none"``, for both losses, as TorchRL's.
         use_prioritized_weights: weight both losses by the batch's ``"priority_weight"`` (TorchRL's
             prioritised replay writes it); ``"auto"`` (default) does so when the entry is present.
+        direct: compute :meth:`critic_loss` and :meth:`actor_loss` by calling the networks' wrapped modules on
+            the batch's tensors, with the target and detached parameters put in place by :class:`ParamSlots`,
+            rather than through TorchRL's generic path (tensordict copies, ``to_module`` swaps, the value
+            estimator's ``step_mdp``). The same numbers (``tests/agent/test_loss.py`` checks them bit for bit
+            over 2,000 optimisation steps) at a fraction of the overhead (docs/RESULTS.md, "Speed"). Used when
+            both networks are plain single-output ``TensorDictModule`` s and the estimator is the clipped
+            TD(0) one; otherwise, or with ``direct=False``, TorchRL's :meth:`loss_value` / :meth:`loss_actor`
+            run. Defaults to ``True``.
 
     Example:
         >>> import torch
@@ -152,6 +209,7 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         clip_target: bool = True,
         reduction: str | None = None,
         use_prioritized_weights: str | bool = "auto",
+        direct: bool = True,
     ) -> None:
         super().__init__(
             actor_network,
@@ -163,15 +221,87 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
             use_prioritized_weights=use_prioritized_weights,
         )
         self._setup_goal_loss(gamma, action_l2, max_action, clip_target)
+        self.direct = bool(direct)
+        if _plain(self.actor_network) and _plain(self.value_network):
+            self._actor_slots = ParamSlots(
+                self.actor_network, list(self.actor_network_params.keys(True, True))
+            )
+            self._critic_slots = ParamSlots(
+                self.value_network, list(self.value_network_params.keys(True, True))
+            )
+        else:
+            self._actor_slots = self._critic_slots = None
 
     def _estimator_value_network(self):
         return self.actor_critic
 
+    def _direct_ok(self) -> bool:
+        return (
+            self.direct
+            and self._actor_slots is not None
+            and type(self._value_estimator) is ClippedTD0Estimator
+        )
+
     def critic_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        return self.loss_value(tensordict)
+        if not self._direct_ok():
+            return self.loss_value(tensordict)
+        actor, critic = self.actor_network, self.value_network
+        action_key = actor.out_keys[0]
+        pred = critic.module(*(tensordict.get(k).detach() for k in critic.in_keys)).squeeze(-1)
+        with torch.no_grad():
+            nxt = tensordict.get("next")
+            with self._actor_slots.swapped(self.target_actor_network_params):
+                next_action = actor.module(*(nxt.get(k) for k in actor.in_keys))
+            inputs = [next_action if k == action_key else nxt.get(k) for k in critic.in_keys]
+            with self._critic_slots.swapped(self.target_value_network_params):
+                next_value = critic.module(*inputs)
+            target = self._td0_target(nxt, next_value).squeeze(-1)
+        return self._value_objective(pred, target, tensordict)
+
+    def _td0_target(self, nxt: TensorDictBase, next_value: torch.Tensor) -> torch.Tensor:
+        """The clipped TD(0) target as :class:`ClippedTD0Estimator` computes it, operation for operation."""
+        estimator, keys = self._value_estimator, self._value_estimator.tensor_keys
+        reward = nxt.get(keys.reward)
+        if estimator.gamma.device != reward.device:
+            estimator.gamma = estimator.gamma.to(reward.device)
+        not_terminated = (~nxt.get(keys.terminated)).int()
+        target = reward + estimator.gamma * not_terminated * next_value
+        if self.min_return is None and self.max_return is None:
+            return target
+        return target.clamp(self.min_return, self.max_return)
+
+    def _value_objective(
+        self, pred: torch.Tensor, target: torch.Tensor, tensordict: TensorDictBase
+    ) -> tuple[torch.Tensor, dict]:
+        """What TorchRL's ``DDPGLoss.loss_value`` does with the prediction and target: the l2 loss, the
+        squared TD error written to the batch's priority key (for prioritised replay), reduction by weight."""
+        td_error = (pred - target).pow(2).detach()
+        if tensordict.device is not None:
+            td_error = td_error.to(tensordict.device)
+        tensordict.set(self.tensor_keys.priority, td_error, inplace=True)
+        metadata = {
+            "td_error": td_error,
+            "pred_value": pred.detach(),
+            "target_value": target,
+            "target_value_max": target.max(),
+            "pred_value_max": pred.detach().max(),
+        }
+        weights = self._maybe_get_priority_weight(tensordict)
+        loss = self._reduce_loss(
+            F.mse_loss(pred, target, reduction="none"), tensordict=tensordict, weights=weights
+        )
+        return loss, metadata
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        return self.loss_actor(tensordict)
+        if not self._direct_ok():
+            return self.loss_actor(tensordict)
+        actor, critic = self.actor_network, self.value_network
+        action_key = actor.out_keys[0]
+        action = actor.module(*(tensordict.get(k).detach() for k in actor.in_keys))
+        inputs = [action if k == action_key else tensordict.get(k).detach() for k in critic.in_keys]
+        with self._critic_slots.swapped(self._cached_detached_value_params):
+            q = critic.module(*inputs).squeeze(-1)
+        return self._actor_result(q, action, tensordict)
 
     def loss_actor(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         td = tensordict.select(*self.actor_in_keys, *self.value_exclusive_keys, strict=False).detach()
@@ -180,10 +310,7 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         with self._cached_detached_value_params.to_module(self.value_network):
             td = self.value_network(td)
         q = td.get(self.tensor_keys.state_action_value).squeeze(-1)
-        action = td.get(self.actor_network.out_keys[0])
-        penalty = self.action_penalty(action)
-        loss = self._actor_objective(q, action, tensordict)
-        return loss, {"action_penalty": penalty.detach(), "q_pi": q.detach().mean()}
+        return self._actor_result(q, td.get(self.actor_network.out_keys[0]), tensordict)
 
 
 class GoalTD3Loss(_GoalLossMixin, TD3Loss):
@@ -238,11 +365,9 @@ class GoalTD3Loss(_GoalLossMixin, TD3Loss):
         with self.actor_network_params.to_module(self.actor_network):
             td = self.actor_network(td)
         action = td.get(self.actor_network.out_keys[0])
-        penalty = self.action_penalty(action)
         q_td = td.select(*self.qvalue_network.in_keys, strict=False).expand(
             self.num_qvalue_nets, *td.batch_size
         )
         q = self._vmap_qvalue_network00(q_td, self._cached_detach_qvalue_network_params)
         q = q.get(self.tensor_keys.state_action_value).squeeze(-1)[0]
-        loss = self._actor_objective(q, action, tensordict)
-        return loss, {"action_penalty": penalty.detach(), "q_pi": q.detach().mean()}
+        return self._actor_result(q, action, tensordict)

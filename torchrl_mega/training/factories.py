@@ -178,6 +178,7 @@ def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
         tau=a.tau,
         target_update_every=a.target_update_every,
         policy_delay=a.policy_delay,
+        fused=a.fused_adam,
     ).to(cfg.device)
 
 
