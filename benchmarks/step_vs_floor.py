@@ -17,6 +17,9 @@ In one process, at one setting (default ``issue``: PointMaze, MEGA with KDE refi
 
 and prints the ratios ``c / a`` and ``b / a``. ``--cpu-preset`` adds the breakdown of ``cpu_pointmaze``
 (128 x 2, batch 256, 4 envs, optimise every 2) and the share of everything but the optimisation step.
+``--rounds N`` measures each train.py run N times, alternating between this checkout and ``--before``, and
+reports medians: on a shared machine one run's speed drifts by 10-20% from the next one's, so a before / after
+figure from single runs can show a gain that is not there, or hide one that is.
 """
 
 from __future__ import annotations
@@ -195,6 +198,11 @@ def as_batch(o, g, a, r, o2, g2, done) -> TensorDict:
     )
 
 
+def medians(runs: list[dict[str, float]]) -> dict[str, float]:
+    """Each figure's median over repeated measurements (shares too, so they need not sum to exactly 1)."""
+    return {key: statistics.median(run[key] for run in runs) for key in runs[0]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--setting", choices=sorted(SETTINGS), default="issue")
@@ -204,6 +212,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=200, help="timed updates for (a) and (b)")
     parser.add_argument("--cpu-preset", action="store_true", help="also break down cpu_pointmaze")
     parser.add_argument("--timeout", type=float, default=None, help="seconds for each train.py run")
+    parser.add_argument(
+        "--rounds", type=int, default=1, help="train.py runs per checkout, alternated; medians reported"
+    )
     parser.add_argument(
         "--before",
         type=Path,
@@ -218,25 +229,39 @@ def main() -> None:
     overrides = SETTINGS[args.setting][0]
     preset = overrides[0].split("=", 1)[1]
     roots = {"now": None, **({"before": args.before.resolve()} if args.before else {})}
-    steps, cpus = {}, {}
-    for name, root in roots.items():
-        steps[name] = run_breakdown(
-            preset,
-            args.steps,
-            device=args.device,
-            threads=args.threads,
-            overrides=overrides[1:],
-            interval=max(500, args.steps // 10),
-            timeout=args.timeout,
-            root=root,
-        )
-        if args.cpu_preset:
-            cpus[name] = run_breakdown(
-                "cpu_pointmaze", args.steps, threads=args.threads, timeout=args.timeout, root=root
+    runs: dict[str, list[dict[str, float]]] = {name: [] for name in roots}
+    cpu_runs: dict[str, list[dict[str, float]]] = {name: [] for name in roots}
+    for _ in range(max(1, args.rounds)):
+        for name, root in roots.items():
+            runs[name].append(
+                run_breakdown(
+                    preset,
+                    args.steps,
+                    device=args.device,
+                    threads=args.threads,
+                    overrides=overrides[1:],
+                    interval=max(500, args.steps // 10),
+                    timeout=args.timeout,
+                    root=root,
+                )
             )
+            if args.cpu_preset:
+                cpu_runs[name].append(
+                    run_breakdown(
+                        "cpu_pointmaze", args.steps, threads=args.threads, timeout=args.timeout, root=root
+                    )
+                )
+    steps = {name: medians(r) for name, r in runs.items()}
+    cpus = {name: medians(r) for name, r in cpu_runs.items() if r}
     print(
         f"setting {args.setting} on {args.device}, {args.threads} torch thread(s), torch {torch.__version__}"
+        + (f"; train.py figures are medians of {args.rounds} alternated runs" if args.rounds > 1 else "")
     )
+    for name, r in runs.items():
+        if len(r) > 1:
+            print(
+                f"(c) {name}, ms per env step of each run: " + ", ".join(f"{x['ms_per_step']:.2f}" for x in r)
+            )
     print("| | ms | ratio to (a) |\n|---|---|---|")
     print(f"| (a) floor: bare PyTorch update | {floor:.2f} | 1.00 |")
     print(f"| (b) GoalConditionedAgent.update | {ours:.2f} | {ours / floor:.2f} |")

@@ -112,7 +112,8 @@ def _stream(steps, B=64, seed=1):
     g = torch.Generator().manual_seed(seed)
     for _ in range(steps):
         td = batch(B)
-        for key in ("observation", "desired_goal", "action", ("next", "observation"), ("next", "desired_goal")):
+        inputs = ("observation", "desired_goal", "action", ("next", "observation"), ("next", "desired_goal"))
+        for key in inputs:
             td[key] = torch.randn(td[key].shape, generator=g)
         td["next", "reward"] = -(torch.rand(B, 1, generator=g) < 0.8).float()
         td["next", "terminated"] = torch.rand(B, 1, generator=g) < 0.1

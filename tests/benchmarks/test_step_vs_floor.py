@@ -39,3 +39,13 @@ def test_the_floor_is_the_same_update_as_ours():
     for name, p in actor.module.net.state_dict().items():
         torch.testing.assert_close(bare.actor.state_dict()[name], p, rtol=1e-4, atol=1e-6)
     assert set(module.SETTINGS) >= {"issue", "paper_pointmaze", "paper_fetch_stack2"}
+
+
+def test_repeated_runs_are_summarised_by_their_medians():
+    module = load_script("step_vs_floor")
+    runs = [
+        {"ms_per_step": 10.0, "env": 0.1},
+        {"ms_per_step": 30.0, "env": 0.3},
+        {"ms_per_step": 12.0, "env": 0.2},
+    ]
+    assert module.medians(runs) == {"ms_per_step": 12.0, "env": 0.2}
