@@ -186,3 +186,17 @@ def test_param_slots_put_the_modules_own_parameters_back_on_error():
             assert loss.actor_network.module.net[0].weight is target
             raise RuntimeError("inside")
     assert loss.actor_network.module.net[0].weight is own
+
+
+def test_direct_path_reads_done_without_terminated_and_checks_shapes_as_torchrls():
+    actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+    direct, generic = GoalDDPGLoss(actor, critic), GoalDDPGLoss(actor, critic, direct=False)
+    generic.load_state_dict(direct.state_dict())
+    data = batch(16, terminated=True)
+    data["next", "done"][:8] = False
+    del data["next", "terminated"]
+    (a, _), (b, _) = direct.critic_loss(data.clone()), generic.critic_loss(data.clone())
+    assert torch.equal(a, b)
+    data["next", "reward"] = data["next", "reward"].squeeze(-1)  # [B] rewards against [B, 1] values
+    with pytest.raises(RuntimeError, match="same shape"):
+        direct.critic_loss(data)

@@ -236,14 +236,22 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         return self.actor_critic
 
     def _direct_ok(self) -> bool:
+        estimator = self._value_estimator
         return (
             self.direct
             and self._actor_slots is not None
-            and type(self._value_estimator) is ClippedTD0Estimator
+            and type(estimator) is ClippedTD0Estimator
+            and not estimator.average_rewards
+        )
+
+    def _direct_batch(self, tensordict: TensorDictBase) -> bool:
+        # n-step batches (a gamma per sample) take TorchRL's path
+        return (
+            self._direct_ok() and self._value_estimator.tensor_keys.steps_to_next_obs not in tensordict.keys()
         )
 
     def critic_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        if not self._direct_ok():
+        if not self._direct_batch(tensordict):
             return self.loss_value(tensordict)
         actor, critic = self.actor_network, self.value_network
         action_key = actor.out_keys[0]
@@ -264,8 +272,15 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         reward = nxt.get(keys.reward)
         if estimator.gamma.device != reward.device:
             estimator.gamma = estimator.gamma.to(reward.device)
-        not_terminated = (~nxt.get(keys.terminated)).int()
-        target = reward + estimator.gamma * not_terminated * next_value
+        terminated = nxt.get(keys.terminated, None)
+        if terminated is None:
+            terminated = nxt.get(keys.done)
+        if not next_value.shape == reward.shape == terminated.shape:
+            raise RuntimeError(
+                f"TD(0) target: next value {tuple(next_value.shape)}, reward {tuple(reward.shape)} and "
+                f"terminated {tuple(terminated.shape)} must have the same shape (rewards and flags [..., 1])"
+            )
+        target = reward + estimator.gamma * (~terminated).int() * next_value
         if self.min_return is None and self.max_return is None:
             return target
         return target.clamp(self.min_return, self.max_return)
@@ -315,6 +330,9 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
 
 class GoalTD3Loss(_GoalLossMixin, TD3Loss):
     """TD3 with clipped targets and the action l2 penalty (policy delay is the optimiser's job).
+
+    Its losses run through TorchRL's ``TD3Loss`` code (the two critics vmapped, target smoothing noise);
+    :class:`GoalDDPGLoss`'s direct path is not implemented for it.
 
     Keyword Args:
         gamma, action_l2, max_action, clip_target, reduction, use_prioritized_weights: as
