@@ -200,3 +200,14 @@ def test_direct_path_reads_done_without_terminated_and_checks_shapes_as_torchrls
     data["next", "reward"] = data["next", "reward"].squeeze(-1)  # [B] rewards against [B, 1] values
     with pytest.raises(RuntimeError, match="same shape"):
         direct.critic_loss(data)
+
+
+def test_direct_path_only_where_the_modules_hold_the_trained_parameters():
+    actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+    loss = GoalDDPGLoss(actor, critic)
+    assert loss._direct_ok()
+    loss.to(torch.float64)  # a conversion keeps the parameters' identity: still direct
+    assert loss._direct_ok()
+    key = ("module", "net", "0", "weight")
+    loss.actor_network.module.net[0].weight = torch.nn.Parameter(loss.actor_network_params.get(key).clone())
+    assert not loss._direct_ok()  # the module holds other tensors: TorchRL's path swaps the trained ones in

@@ -68,6 +68,12 @@ class ParamSlots:
             store = owner._parameters if key[-1] in owner._parameters else owner._buffers
             self.slots.append((store, key[-1]))
 
+    def holds(self, params: TensorDictBase) -> bool:
+        """Whether the module's slots hold ``params``' own tensors (its first leaf is checked: a module whose
+        parameters were replaced, e.g. by a conversion with ``torch.__future__``'s overwrite flag, fails)."""
+        store, name = self.slots[0]
+        return store[name] is params.get(self.keys[0])
+
     @contextmanager
     def swapped(self, params: TensorDictBase) -> Iterator[None]:
         tensors = [params.get(k) for k in self.keys]
@@ -242,6 +248,9 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
             and self._actor_slots is not None
             and type(estimator) is ClippedTD0Estimator
             and not estimator.average_rewards
+            # the trained parameters are used where the modules hold them, without a swap
+            and self._actor_slots.holds(self.actor_network_params)
+            and self._critic_slots.holds(self.value_network_params)
         )
 
     def _direct_batch(self, tensordict: TensorDictBase) -> bool:
