@@ -72,7 +72,8 @@ class GoalConditionedAgent(nn.Module):
         self.actor_optim = torch.optim.Adam(self.actor_params, lr=lr, **impl)
         self.critic_optim = torch.optim.Adam(self.critic_params, lr=lr, **impl)
         self.target_updater = SoftUpdate(loss, tau=tau)
-        self.register_buffer("optim_steps", torch.zeros((), dtype=torch.long))
+        self.register_buffer("optim_steps", torch.zeros((), dtype=torch.long))  # saved with the agent
+        self._steps = 0  # its host copy: the cadences read it, so no step waits for the device
 
     def _critic_params(self) -> TensorDictBase:
         if isinstance(self.loss, GoalTD3Loss):
@@ -86,7 +87,7 @@ class GoalConditionedAgent(nn.Module):
             NonFiniteLossError: if a loss is NaN or infinite (the step is not applied).
         """
         critic_loss, info = self.loss.critic_loss(batch)
-        step = int(self.optim_steps)
+        step = self._steps
         update_actor = step % self.policy_delay == 0
         actor_loss = actor_info = None
         if update_actor:
@@ -114,7 +115,8 @@ class GoalConditionedAgent(nn.Module):
         if actor_loss is not None:
             self.actor_optim.step()
         self.optim_steps += 1
-        if int(self.optim_steps) % self.target_update_every == 0:
+        self._steps += 1
+        if self._steps % self.target_update_every == 0:
             self.target_updater.step()
         metrics = {
             "loss_critic": critic_loss.detach(),
@@ -167,6 +169,7 @@ class GoalConditionedAgent(nn.Module):
 
     def load_state_dict(self, state_dict: dict[str, Any], strict: bool = True):  # type: ignore[override]
         result = super().load_state_dict(state_dict["modules"], strict=strict)
+        self._steps = int(self.optim_steps)
         for optim, key in ((self.actor_optim, "actor_optim"), (self.critic_optim, "critic_optim")):
             impl = {k: optim.param_groups[0][k] for k in ("foreach", "fused")}
             optim.load_state_dict(state_dict[key])
