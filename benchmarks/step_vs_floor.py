@@ -1,7 +1,8 @@
 """How close is a training step to the cost of its optimisation step? The floor, our update, train.py's step.
 
     python benchmarks/step_vs_floor.py [--device cpu|cuda] [--steps 15000] [--threads 1] \
-        [--setting issue|paper_pointmaze|paper_fetch_stack2] [--cpu-preset] [--before OLD_CHECKOUT]
+        [--setting issue|paper_pointmaze|paper_fetch_stack2] [--cpu-preset] [--before OLD_CHECKOUT] \
+        [--rounds 3] [--compile]
 
 In one process, at one setting (default ``issue``: PointMaze, MEGA with KDE refits every optimisation step,
 2 x 256 networks, batch 512, 1 env, one optimisation step per env step):
@@ -17,9 +18,10 @@ In one process, at one setting (default ``issue``: PointMaze, MEGA with KDE refi
 
 and prints the ratios ``c / a`` and ``b / a``. ``--cpu-preset`` adds the breakdown of ``cpu_pointmaze``
 (128 x 2, batch 256, 4 envs, optimise every 2) and the share of everything but the optimisation step.
-``--rounds N`` measures each train.py run N times, alternating between this checkout and ``--before``, and
-reports medians: on a shared machine one run's speed drifts by 10-20% from the next one's, so a before / after
-figure from single runs can show a gain that is not there, or hide one that is.
+``--compile`` adds (b) and (c) with ``agent.compile=true`` (``torch.compile`` of the losses; the compilation
+falls in (c)'s dropped first interval). ``--rounds N`` measures each train.py run N times, alternating
+between the checkouts, and reports medians: on a shared machine one run's speed drifts by 10-20% from the
+next one's, so a before / after figure from single runs can show a gain that is not there, or hide one.
 """
 
 from __future__ import annotations
@@ -164,8 +166,10 @@ def median_ms(fn: Callable[[], object], repeats: int, device: str, warmup: int =
     return statistics.median(times) * 1e3
 
 
-def measure_updates(setting: str, device: str, repeats: int) -> tuple[float, float]:
-    """``(floor ms, our update ms)`` on the same random batch."""
+def measure_updates(
+    setting: str, device: str, repeats: int, compiled: bool = False
+) -> tuple[float, float, float | None]:
+    """``(floor ms, our update ms, our compiled update ms or None)`` on the same random batch."""
     _, obs, goal, act, max_action, hidden, batch, gamma = SETTINGS[setting]
 
     def t(*shape):
@@ -179,9 +183,15 @@ def measure_updates(setting: str, device: str, repeats: int) -> tuple[float, flo
     actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
     loss = GoalDDPGLoss(actor, critic, gamma=gamma, max_action=max_action)
     agent = GoalConditionedAgent(actor, critic, normalizer, loss).to(device)
-    td = as_batch(o, g, a, r, o2, g2, done)
-    ours = median_ms(lambda: agent.update(td), repeats, device)
-    return floor, ours
+    ours = median_ms(lambda: agent.update(as_batch(o, g, a, r, o2, g2, done)), repeats, device)
+    if not compiled:
+        return floor, ours, None
+    actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
+    loss = GoalDDPGLoss(actor, critic, gamma=gamma, max_action=max_action)
+    agent = GoalConditionedAgent(actor, critic, normalizer, loss, compile=True).to(device)
+    # a fresh batch per call, as replay gives: the loss writes its TD errors into the batch
+    fast = median_ms(lambda: agent.update(as_batch(o, g, a, r, o2, g2, done)), repeats, device, warmup=20)
+    return floor, ours, fast
 
 
 def as_batch(o, g, a, r, o2, g2, done) -> TensorDict:
@@ -213,6 +223,9 @@ def main() -> None:
     parser.add_argument("--cpu-preset", action="store_true", help="also break down cpu_pointmaze")
     parser.add_argument("--timeout", type=float, default=None, help="seconds for each train.py run")
     parser.add_argument(
+        "--compile", action="store_true", help="also measure (b) and (c) with agent.compile=true"
+    )
+    parser.add_argument(
         "--rounds", type=int, default=1, help="train.py runs per checkout, alternated; medians reported"
     )
     parser.add_argument(
@@ -225,10 +238,14 @@ def main() -> None:
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         sys.exit("error: no CUDA device is visible: run this on a GPU machine (or pass --device cpu)")
     torch.set_num_threads(args.threads)
-    floor, ours = measure_updates(args.setting, args.device, args.repeats)
+    floor, ours, fast = measure_updates(args.setting, args.device, args.repeats, args.compile)
     overrides = SETTINGS[args.setting][0]
     preset = overrides[0].split("=", 1)[1]
-    roots = {"now": None, **({"before": args.before.resolve()} if args.before else {})}
+    roots: dict[str, Path | None] = {"now": None}
+    if args.compile:
+        roots["now, agent.compile=true"] = None
+    if args.before:
+        roots["before"] = args.before.resolve()
     runs: dict[str, list[dict[str, float]]] = {name: [] for name in roots}
     cpu_runs: dict[str, list[dict[str, float]]] = {name: [] for name in roots}
     for _ in range(max(1, args.rounds)):
@@ -239,7 +256,7 @@ def main() -> None:
                     args.steps,
                     device=args.device,
                     threads=args.threads,
-                    overrides=overrides[1:],
+                    overrides=overrides[1:] + (["agent.compile=true"] if "compile" in name else []),
                     interval=max(500, args.steps // 10),
                     timeout=args.timeout,
                     root=root,
@@ -248,7 +265,12 @@ def main() -> None:
             if args.cpu_preset:
                 cpu_runs[name].append(
                     run_breakdown(
-                        "cpu_pointmaze", args.steps, threads=args.threads, timeout=args.timeout, root=root
+                        "cpu_pointmaze",
+                        args.steps,
+                        threads=args.threads,
+                        overrides=["agent.compile=true"] if "compile" in name else None,
+                        timeout=args.timeout,
+                        root=root,
                     )
                 )
     steps = {name: medians(r) for name, r in runs.items()}
@@ -265,8 +287,12 @@ def main() -> None:
     print("| | ms | ratio to (a) |\n|---|---|---|")
     print(f"| (a) floor: bare PyTorch update | {floor:.2f} | 1.00 |")
     print(f"| (b) GoalConditionedAgent.update | {ours:.2f} | {ours / floor:.2f} |")
+    if fast is not None:
+        print(f"| (b) GoalConditionedAgent.update, compile=True | {fast:.2f} | {fast / floor:.2f} |")
     for name, step in steps.items():
-        label = "(c) train.py per env step" + ("" if name == "now" else f", {name} ({args.before})")
+        label = "(c) train.py per env step" + (
+            f", before ({args.before})" if name == "before" else "" if name == "now" else f", {name}"
+        )
         print(f"| {label} | {step['ms_per_step']:.2f} | {step['ms_per_step'] / floor:.2f} |")
     for name, step in steps.items():
         print(f"\n(c) {name}, phases: " + ", ".join(f"{p} {100 * step[p]:.1f}%" for p in PHASES))

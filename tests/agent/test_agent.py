@@ -1,4 +1,5 @@
 import copy
+import shutil
 
 import pytest
 import torch
@@ -159,3 +160,27 @@ def test_loaded_optimiser_state_keeps_this_agents_adam_kernel(saved_fused):
         assert optim.param_groups[0]["foreach"] is (saved_fused or None)
     agent.update(batch())  # the loaded step counts work with this agent's kernel
     assert int(agent.optim_steps) == 2
+
+
+@pytest.mark.skipif(
+    not (shutil.which("c++") or shutil.which("g++")), reason="torch.compile on CPU needs a C++ compiler"
+)
+@pytest.mark.parametrize("kind", ["ddpg", "td3"])
+def test_compiled_losses_learn_what_eager_ones_do(kind):
+    def make(**kwargs):
+        torch.manual_seed(0)
+        actor, critic, norm = make_actor_critic(3, 2, 2, 1.0, hidden=(16, 16))
+        if kind == "ddpg":
+            return GoalConditionedAgent(actor, critic, norm, GoalDDPGLoss(actor, critic), **kwargs)
+        # no target smoothing noise: compiled code draws random numbers from another stream than eager code
+        loss = GoalTD3Loss(actor, critic, policy_noise=0.0)
+        return GoalConditionedAgent(actor, critic, norm, loss, policy_delay=2, **kwargs)
+
+    eager, compiled = make(), make(compile=True)
+    for _ in range(4):  # TD3: critic-only and actor steps, both compiled variants
+        data = batch()
+        a, b = eager.update(data.clone()), compiled.update(data.clone())
+        torch.testing.assert_close(b["loss_critic"], a["loss_critic"], rtol=1e-4, atol=1e-5)
+    for (name, p), q in zip(eager.named_parameters(), compiled.parameters(), strict=True):
+        torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-5, msg=name)
+    assert not any("_losses" in key for key in compiled.state_dict()["modules"])

@@ -42,6 +42,11 @@ class GoalConditionedAgent(nn.Module):
             ~1e-6 relative after 2,000 steps), else its multi-tensor ``foreach`` kernel (bit for bit the
             default's numbers, a little slower). Both beat the per-parameter loop on CPU and GPU
             (docs/RESULTS.md, "Speed"). Defaults to ``True``.
+        compile: compute the losses through ``torch.compile`` (forward and backward; the optimiser steps stay
+            eager). The first update compiles (about 15 s on CPU for a 2 x 256 DDPG, and it needs a C++
+            compiler there), later ones run faster; numbers equal the eager ones within float rounding.
+            Defaults to ``False``.
+        compile_mode: ``torch.compile``'s ``mode`` (e.g. ``"reduce-overhead"`` for CUDA graphs on a GPU).
     """
 
     def __init__(
@@ -57,6 +62,8 @@ class GoalConditionedAgent(nn.Module):
         target_update_every: int = 40,
         policy_delay: int = 1,
         fused: bool = True,
+        compile: bool = False,
+        compile_mode: str | None = None,
     ) -> None:
         super().__init__()
         self.actor = actor
@@ -72,6 +79,10 @@ class GoalConditionedAgent(nn.Module):
         self.actor_optim = torch.optim.Adam(self.actor_params, lr=lr, **impl)
         self.critic_optim = torch.optim.Adam(self.critic_params, lr=lr, **impl)
         self.target_updater = SoftUpdate(loss, tau=tau)
+        # a plain attribute, not a submodule: the compiled wrapper is not part of the agent's state
+        self.__dict__["_losses"] = (
+            torch.compile(self._compute_losses, mode=compile_mode) if compile else self._compute_losses
+        )
         self.register_buffer("optim_steps", torch.zeros((), dtype=torch.long))  # saved with the agent
         self._steps = 0  # its host copy: the cadences read it, so no step waits for the device
 
@@ -86,12 +97,8 @@ class GoalConditionedAgent(nn.Module):
         Raises:
             NonFiniteLossError: if a loss is NaN or infinite (the step is not applied).
         """
-        critic_loss, info = self.loss.critic_loss(batch)
         step = self._steps
-        update_actor = step % self.policy_delay == 0
-        actor_loss = actor_info = None
-        if update_actor:
-            actor_loss, actor_info = self.loss.actor_loss(batch)
+        critic_loss, info, actor_loss, actor_info = self._losses(batch, step % self.policy_delay == 0)
         losses = (
             critic_loss.detach()
             if actor_loss is None
@@ -127,6 +134,12 @@ class GoalConditionedAgent(nn.Module):
             metrics["loss_actor"] = actor_loss.detach()
             metrics["action_penalty"] = actor_info["action_penalty"]
         return TensorDict(metrics, [])
+
+    def _compute_losses(self, batch: TensorDictBase, update_actor: bool):
+        critic_loss, info = self.loss.critic_loss(batch)
+        if not update_actor:
+            return critic_loss, info, None, None
+        return (critic_loss, info, *self.loss.actor_loss(batch))
 
     def exploration_policy(
         self, action_spec, *, noise: float = 0.1, eps: float = 0.1

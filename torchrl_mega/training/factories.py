@@ -179,6 +179,8 @@ def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
         target_update_every=a.target_update_every,
         policy_delay=a.policy_delay,
         fused=a.fused_adam,
+        compile=a.compile,
+        compile_mode=a.compile_mode,
     ).to(cfg.device)
 
 
