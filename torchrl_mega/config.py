@@ -167,9 +167,12 @@ class DDPGConfig:
     action_noise: float = 0.1  # Gaussian, in units of max_action
     epsilon: float = 0.1  # epsilon-random actions (go-explore adds to it per env)
     policy_delay: int = 1
-    fused_adam: bool = (
-        True  # Adam's fused kernel (float-rounding equal to its loop); false: foreach, bit-equal
-    )
+    # Adam's fused kernel (float-rounding equal to its loop); false: its foreach kernel, bit-equal
+    fused_adam: bool = True
+    # torch.compile of the losses, forward and backward: ~15 s to compile (needs a C++ compiler on CPU), then
+    # faster (docs/RESULTS.md, "Speed"); compile_mode: torch.compile's mode (reduce-overhead: CUDA graphs)
+    compile: bool = False
+    compile_mode: Optional[str] = None
     norm_eps: float = 1e-8  # normaliser: z-score with sqrt(var + norm_eps) ...
     # ... floored at this std (Plappert et al.'s floor; the paper's code has none): without it a goal
     # coordinate the env never varies (FetchPush's heights) is scaled by 1e4 and relabeled goals stop

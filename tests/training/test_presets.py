@@ -223,3 +223,14 @@ def test_submitit_launcher_runs_a_job(tmp_path):
 def test_unknown_objective_is_one_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="train.objective='auc': choose one of test_success, best_"):
         setup_run(_compose(["train.objective=auc"]), tmp_path, [])
+
+
+@pytest.mark.parametrize("fused,compiled", [(True, False), (False, True)])
+def test_agent_kernel_and_compile_settings_reach_the_agent(fused, compiled):
+    from torchrl_mega.training import compose_config, make_agent, make_eval_env
+
+    cfg = compose_config("env=pointmaze", f"agent.fused_adam={fused}", f"agent.compile={compiled}")
+    agent = make_agent(cfg, make_eval_env(cfg))
+    group = agent.critic_optim.param_groups[0]
+    assert (group["fused"] is True) is fused and (group["foreach"] is True) is not fused
+    assert (agent._losses == agent._compute_losses) is not compiled  # compiled lazily, at the first update
