@@ -58,6 +58,22 @@ def test_resumable_overrides_apply(run_dir):
     cfg, _, _ = _resume(run_dir, *args)
     assert (cfg.train.total_steps, cfg.agent.lr, cfg.train.eval_every) == (5000, 1e-4, 300)
     assert cfg.train.buffer_size == 1000 + 50 * 4  # the run's capacity, not one computed for 5000 steps
+    cfg, _, _ = _resume(
+        run_dir, "agent.compile=true", "agent.fused_adam=false"
+    )  # kernels, not what is learned
+    assert cfg.agent.compile and not cfg.agent.fused_adam
+
+
+def test_a_checkpoint_from_before_the_kernel_settings_resumes_with_their_defaults(tmp_path):
+    run_dir = _make_run(tmp_path, 400)
+    from torchrl_mega.training.checkpoint import load_checkpoint
+
+    state = load_checkpoint(run_dir / "checkpoint")
+    for key in ("fused_adam", "compile", "compile_mode"):
+        del state["config"]["agent"][key]
+    save_checkpoint(run_dir, state)
+    cfg, _, _ = _resume(run_dir)
+    assert cfg.agent.fused_adam and not cfg.agent.compile and cfg.agent.compile_mode is None
 
 
 def test_other_overrides_are_refused_listing_each_difference(run_dir):

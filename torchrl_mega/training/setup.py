@@ -23,8 +23,9 @@ from torchrl_mega.training.progress import RunProgress
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 # What a resuming command may change: the budget, what is evaluated, logged and saved and how often, the
-# threads, and the remedies for a diverging run. The rest (env, networks, seed, selector, relabeling...)
-# would make the checkpoint and the config disagree.
+# threads and the update's kernels (the same numbers within float rounding), and the remedies for a diverging
+# run. The rest (env, networks, seed, selector, relabeling...) would make the checkpoint and the config
+# disagree.
 RESUMABLE = (
     "train.total_steps",
     "train.eval_every",
@@ -38,6 +39,9 @@ RESUMABLE = (
     "train.objective",
     "agent.lr",
     "agent.grad_clip",
+    "agent.fused_adam",
+    "agent.compile",
+    "agent.compile_mode",
     "torch_threads",
 )
 _ABSENT = "<not set>"
