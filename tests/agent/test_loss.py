@@ -211,3 +211,17 @@ def test_direct_path_only_where_the_modules_hold_the_trained_parameters():
     key = ("module", "net", "0", "weight")
     loss.actor_network.module.net[0].weight = torch.nn.Parameter(loss.actor_network_params.get(key).clone())
     assert not loss._direct_ok()  # the module holds other tensors: TorchRL's path swaps the trained ones in
+
+
+def test_direct_path_only_for_positional_single_output_modules():
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_mega.agent.loss import _plain
+
+    actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+    assert _plain(actor) and _plain(critic)
+    by_name = TensorDictModule(
+        actor.module, in_keys={"observation": "observation", "goal": "desired_goal"}, out_keys=["action"]
+    )
+    assert not _plain(by_name)  # inputs passed as keywords: TorchRL's path calls it right
+    assert not GoalDDPGLoss(by_name, critic)._direct_ok()

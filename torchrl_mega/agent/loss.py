@@ -88,8 +88,15 @@ class ParamSlots:
 
 
 def _plain(module: nn.Module) -> bool:
-    """A TensorDictModule whose wrapped module maps its in_keys' tensors to its one out_key's tensor."""
-    return type(module) is TensorDictModule and len(module.out_keys) == 1
+    """A TensorDictModule whose wrapped module maps its in_keys' tensors, positionally, to its one out_key's
+    tensor (no keyword mapping of the inputs, no other method called)."""
+    return (
+        type(module) is TensorDictModule
+        and len(module.out_keys) == 1
+        and getattr(module, "_kwargs", None) is None
+        and getattr(module, "method", None) is None
+        and not getattr(module, "method_kwargs", None)
+    )
 
 
 def return_bounds(gamma: float, clip_target: bool) -> tuple[float | None, float | None]:
