@@ -183,4 +183,6 @@ def test_compiled_losses_learn_what_eager_ones_do(kind):
         torch.testing.assert_close(b["loss_critic"], a["loss_critic"], rtol=1e-4, atol=1e-5)
     for (name, p), q in zip(eager.named_parameters(), compiled.parameters(), strict=True):
         torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-5, msg=name)
-    assert not any("_losses" in key for key in compiled.state_dict()["modules"])
+    assert not any("compiled" in key for key in compiled.state_dict()["modules"])
+    assert compiled.__dict__["_compiled"] is not None
+    assert compiled.__getstate__()["_compiled"] is None  # a copy compiles its own, bound to itself

@@ -79,10 +79,8 @@ class GoalConditionedAgent(nn.Module):
         self.actor_optim = torch.optim.Adam(self.actor_params, lr=lr, **impl)
         self.critic_optim = torch.optim.Adam(self.critic_params, lr=lr, **impl)
         self.target_updater = SoftUpdate(loss, tau=tau)
-        # a plain attribute, not a submodule: the compiled wrapper is not part of the agent's state
-        self.__dict__["_losses"] = (
-            torch.compile(self._compute_losses, mode=compile_mode) if compile else self._compute_losses
-        )
+        self.compile, self.compile_mode = bool(compile), compile_mode
+        self.__dict__["_compiled"] = None  # made at the first update; never part of the agent's state
         self.register_buffer("optim_steps", torch.zeros((), dtype=torch.long))  # saved with the agent
         self._steps = 0  # its host copy: the cadences read it, so no step waits for the device
 
@@ -135,6 +133,19 @@ class GoalConditionedAgent(nn.Module):
             metrics["action_penalty"] = actor_info["action_penalty"]
         return TensorDict(metrics, [])
 
+    def _losses(self, batch: TensorDictBase, update_actor: bool):
+        if not self.compile:
+            return self._compute_losses(batch, update_actor)
+        if self.__dict__["_compiled"] is None:
+            self.__dict__["_compiled"] = torch.compile(self._compute_losses, mode=self.compile_mode)
+        return self.__dict__["_compiled"](batch, update_actor)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # the compiled function is bound to this instance: a copy (deepcopy, pickle) compiles its own
+        state = self.__dict__.copy()
+        state["_compiled"] = None
+        return state
+
     def _compute_losses(self, batch: TensorDictBase, update_actor: bool):
         critic_loss, info = self.loss.critic_loss(batch)
         if not update_actor:
@@ -184,11 +195,10 @@ class GoalConditionedAgent(nn.Module):
         result = super().load_state_dict(state_dict["modules"], strict=strict)
         self._steps = int(self.optim_steps)
         for optim, key in ((self.actor_optim, "actor_optim"), (self.critic_optim, "critic_optim")):
+            # a saved state brings its kernel choice along: keep this agent's
             impl = {k: optim.param_groups[0][k] for k in ("foreach", "fused")}
             optim.load_state_dict(state_dict[key])
-            for (
-                group
-            ) in optim.param_groups:  # a saved state brings its kernel choice along: keep this agent's
+            for group in optim.param_groups:
                 group.update(impl)
                 for p in group["params"] if impl["fused"] else ():
                     state = optim.state.get(p, {})
