@@ -233,4 +233,4 @@ def test_agent_kernel_and_compile_settings_reach_the_agent(fused, compiled):
     agent = make_agent(cfg, make_eval_env(cfg))
     group = agent.critic_optim.param_groups[0]
     assert (group["fused"] is True) is fused and (group["foreach"] is True) is not fused
-    assert agent.compile is compiled
+    assert agent.compile_losses is compiled and callable(agent.compile)  # nn.Module.compile stays

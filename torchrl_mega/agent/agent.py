@@ -79,7 +79,8 @@ class GoalConditionedAgent(nn.Module):
         self.actor_optim = torch.optim.Adam(self.actor_params, lr=lr, **impl)
         self.critic_optim = torch.optim.Adam(self.critic_params, lr=lr, **impl)
         self.target_updater = SoftUpdate(loss, tau=tau)
-        self.compile, self.compile_mode = bool(compile), compile_mode
+        # (not "self.compile": that would hide nn.Module.compile)
+        self.compile_losses, self.compile_mode = bool(compile), compile_mode
         self.__dict__["_compiled"] = None  # made at the first update; never part of the agent's state
         self.register_buffer("optim_steps", torch.zeros((), dtype=torch.long))  # saved with the agent
         self._steps = 0  # its host copy: the cadences read it, so no step waits for the device
@@ -134,7 +135,7 @@ class GoalConditionedAgent(nn.Module):
         return TensorDict(metrics, [])
 
     def _losses(self, batch: TensorDictBase, update_actor: bool):
-        if not self.compile:
+        if not self.compile_losses:
             return self._compute_losses(batch, update_actor)
         if self.__dict__["_compiled"] is None:
             self.__dict__["_compiled"] = torch.compile(self._compute_losses, mode=self.compile_mode)
