@@ -169,7 +169,7 @@ class DDPGConfig:
     policy_delay: int = 1
     # Adam's fused kernel (float-rounding equal to its loop); false: its foreach kernel, bit-equal
     fused_adam: bool = True
-    # torch.compile of the losses, forward and backward: ~15 s to compile (needs a C++ compiler on CPU), then
+    # torch.compile of the losses (forward and backward): 13-40 s to compile (a C++ compiler on CPU), then
     # faster (docs/RESULTS.md, "Speed"); compile_mode: torch.compile's mode (reduce-overhead: CUDA graphs)
     compile: bool = False
     compile_mode: Optional[str] = None

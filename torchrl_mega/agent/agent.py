@@ -43,7 +43,7 @@ class GoalConditionedAgent(nn.Module):
             default's numbers, a little slower). Both beat the per-parameter loop on CPU and GPU
             (docs/RESULTS.md, "Speed"). Defaults to ``True``.
         compile: compute the losses through ``torch.compile`` (forward and backward; the optimiser steps stay
-            eager). The first update compiles (about 15 s on CPU for a 2 x 256 DDPG, and it needs a C++
+            eager). The first update compiles (13 to 40 s on CPU for a 2 x 256 DDPG, and it needs a C++
             compiler there), later ones run faster; numbers equal the eager ones within float rounding.
             Defaults to ``False``.
         compile_mode: ``torch.compile``'s ``mode`` (e.g. ``"reduce-overhead"`` for CUDA graphs on a GPU).
