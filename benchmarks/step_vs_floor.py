@@ -180,18 +180,22 @@ def measure_updates(
     done = torch.zeros(batch, 1, dtype=torch.bool, device=device)
     bare = BareDDPG(obs, goal, act, max_action, hidden, gamma, device)
     floor = median_ms(lambda: bare.update(o, g, a, r, o2, g2, done), repeats, device)
-    actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
-    loss = GoalDDPGLoss(actor, critic, gamma=gamma, max_action=max_action)
-    agent = GoalConditionedAgent(actor, critic, normalizer, loss).to(device)
+
+    def make_agent(**kwargs) -> GoalConditionedAgent:
+        actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
+        loss = GoalDDPGLoss(actor, critic, gamma=gamma, max_action=max_action)
+        return GoalConditionedAgent(actor, critic, normalizer, loss, **kwargs).to(device)
+
+    agent = make_agent()
     # a fresh batch per call, as replay gives (the loss writes its TD errors into the batch, which would make
     # a compiled update recompile for a reused one); building it costs ~11 us, 0.1% of an update
     ours = median_ms(lambda: agent.update(as_batch(o, g, a, r, o2, g2, done)), repeats, device)
     if not compiled:
         return floor, ours, None
-    actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
-    loss = GoalDDPGLoss(actor, critic, gamma=gamma, max_action=max_action)
-    agent = GoalConditionedAgent(actor, critic, normalizer, loss, compile=True).to(device)
-    fast = median_ms(lambda: agent.update(as_batch(o, g, a, r, o2, g2, done)), repeats, device, warmup=20)
+    fast_agent = make_agent(compile=True)
+    fast = median_ms(
+        lambda: fast_agent.update(as_batch(o, g, a, r, o2, g2, done)), repeats, device, warmup=20
+    )
     return floor, ours, fast
 
 

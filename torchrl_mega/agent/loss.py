@@ -42,6 +42,10 @@ class ClippedTD0Estimator(TD0Estimator):
         value = super().value_estimate(
             tensordict, target_params=target_params, next_value=next_value, **kwargs
         )
+        return self.clip(value)
+
+    def clip(self, value: torch.Tensor) -> torch.Tensor:
+        """``value`` clamped to ``[min_return, max_return]`` (unchanged without bounds)."""
         if self.min_return is None and self.max_return is None:
             return value
         return value.clamp(self.min_return, self.max_return)
@@ -270,17 +274,20 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         if not self._direct_batch(tensordict):
             return self.loss_value(tensordict)
         actor, critic = self.actor_network, self.value_network
-        action_key = actor.out_keys[0]
         pred = critic.module(*(tensordict.get(k).detach() for k in critic.in_keys)).squeeze(-1)
         with torch.no_grad():
             nxt = tensordict.get("next")
             with self._actor_slots.swapped(self.target_actor_network_params):
                 next_action = actor.module(*(nxt.get(k) for k in actor.in_keys))
-            inputs = [next_action if k == action_key else nxt.get(k) for k in critic.in_keys]
             with self._critic_slots.swapped(self.target_value_network_params):
-                next_value = critic.module(*inputs)
+                next_value = critic.module(*self._critic_inputs(nxt, next_action))
             target = self._td0_target(nxt, next_value).squeeze(-1)
         return self._value_objective(pred, target, tensordict)
+
+    def _critic_inputs(self, source: TensorDictBase, action: torch.Tensor) -> list[torch.Tensor]:
+        """The critic's inputs: ``action`` at the actor's output key, the rest from ``source``, detached."""
+        action_key = self.actor_network.out_keys[0]
+        return [action if k == action_key else source.get(k).detach() for k in self.value_network.in_keys]
 
     def _td0_target(self, nxt: TensorDictBase, next_value: torch.Tensor) -> torch.Tensor:
         """The clipped TD(0) target as :class:`ClippedTD0Estimator` computes it, operation for operation."""
@@ -296,10 +303,7 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
                 f"TD(0) target: next value {tuple(next_value.shape)}, reward {tuple(reward.shape)} and "
                 f"terminated {tuple(terminated.shape)} must have the same shape (rewards and flags [..., 1])"
             )
-        target = reward + estimator.gamma * (~terminated).int() * next_value
-        if self.min_return is None and self.max_return is None:
-            return target
-        return target.clamp(self.min_return, self.max_return)
+        return estimator.clip(reward + estimator.gamma * (~terminated).int() * next_value)
 
     def _value_objective(
         self, pred: torch.Tensor, target: torch.Tensor, tensordict: TensorDictBase
@@ -326,12 +330,9 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         if not self._direct_ok():
             return self.loss_actor(tensordict)
-        actor, critic = self.actor_network, self.value_network
-        action_key = actor.out_keys[0]
-        action = actor.module(*(tensordict.get(k).detach() for k in actor.in_keys))
-        inputs = [action if k == action_key else tensordict.get(k).detach() for k in critic.in_keys]
+        action = self.actor_network.module(*(tensordict.get(k).detach() for k in self.actor_network.in_keys))
         with self._critic_slots.swapped(self._cached_detached_value_params):
-            q = critic.module(*inputs).squeeze(-1)
+            q = self.value_network.module(*self._critic_inputs(tensordict, action)).squeeze(-1)
         return self._actor_result(q, action, tensordict)
 
     def loss_actor(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
