@@ -186,3 +186,36 @@ def test_compiled_losses_learn_what_eager_ones_do(kind):
     assert not any("compiled" in key for key in compiled.state_dict()["modules"])
     assert compiled.__dict__["_compiled"] is not None
     assert compiled.__getstate__()["_compiled"] is None  # a copy compiles its own, bound to itself
+
+
+@pytest.mark.parametrize("kind", ["ddpg", "td3"])
+def test_deepcopy_trains_on_its_own(kind):
+    # a copy's networks, loss and optimisers hold the same (new) tensors: it trains as the original would,
+    # its rollout actor follows its training, and the original is left alone
+    torch.manual_seed(0)
+    agent = make_agent(kind)
+    agent.update(batch())
+    twin = copy.deepcopy(agent)
+    assert next(twin.actor.parameters()) is next(iter(twin.loss.actor_network_params.values(True, True)))
+
+    def tensors(a):
+        return {k: v for k, v in a.state_dict()["modules"].items() if isinstance(v, torch.Tensor)}
+
+    before = copy.deepcopy(tensors(agent))
+    data = [batch() for _ in range(4)]
+    for td in data:
+        torch.manual_seed(1)  # TD3's target smoothing noise
+        twin.update(td.clone())
+    for name, p in tensors(agent).items():
+        assert torch.equal(p, before[name]), name  # the original did not move
+    for td in data:
+        torch.manual_seed(1)
+        agent.update(td.clone())
+    mine, theirs = tensors(agent), tensors(twin)
+    assert mine.keys() == theirs.keys()
+    for name, p in mine.items():
+        assert torch.equal(p, theirs[name]), name
+    with torch.no_grad():
+        obs = {"observation": torch.randn(5, 3), "desired_goal": torch.randn(5, 2)}
+        moved = twin.actor(TensorDict(obs, [5]))["action"]
+        assert torch.equal(moved, agent.actor(TensorDict(obs, [5]))["action"])

@@ -11,13 +11,14 @@ TorchRL's :class:`~torchrl.objectives.DDPGLoss` and :class:`~torchrl.objectives.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictParams
 from torch import nn
 from torchrl.objectives import DDPGLoss, TD3Loss
 from torchrl.objectives.utils import ValueEstimators
@@ -109,7 +110,29 @@ def return_bounds(gamma: float, clip_target: bool) -> tuple[float | None, float 
 
 
 class _GoalLossMixin:
-    """What both losses add: the clipped estimator and the action penalty."""
+    """What both losses add: the clipped estimator, the action penalty, and a deepcopy that trains."""
+
+    def __deepcopy__(self, memo: dict):
+        # TensorDictParams' copies ignore the memo, so a plain deepcopy gives the copy's parameter TensorDicts
+        # tensors of their own while its networks (and an agent's optimisers, copied with the same memo) hold
+        # other copies: gradients would reach tensors no optimiser steps and the rollout policy would never
+        # change. Each leaf whose original was copied already (a network's parameter) becomes that copy; the
+        # others enter the memo, so that what is copied later (an agent's optimisers) takes the same tensor.
+        new = type(self).__new__(type(self))
+        memo[id(self)] = new
+        new.__dict__.update(copy.deepcopy(self.__dict__, memo))
+        for name, params in self.named_children():
+            if not isinstance(params, TensorDictParams):
+                continue
+            twin_params = getattr(new, name)
+            for key, leaf in params.items(True, True):
+                twin = memo.get(id(leaf))
+                if twin is None:
+                    memo[id(leaf)] = twin_params.get(key)
+                elif twin is not twin_params.get(key):
+                    twin_params.set(key, twin)
+        new._erase_cache()  # detached views cached from the original's leaves
+        return new
 
     def _setup_goal_loss(self, gamma: float, action_l2: float, max_action: float, clip_target: bool) -> None:
         self.gamma = float(gamma)
