@@ -55,8 +55,8 @@ def main() -> None:
             values = [c[i][1] for c in curves[label]]
             row.append(f"{np.mean(values):.1f}; {', '.join(map(str, values))}")
         print("| " + " | ".join(row) + " |")
-    if args.entropy:
-        print_entropy(runs, args.every, length)
+    if args.entropy:  # at the cells table's steps: multiples of --every, then the first run's last step
+        print_entropy(runs, [int(c[0]) for c in curves[next(iter(runs))][0][:length]])
     if args.curve_out is not None:
         fig = Figure(figsize=(6.0, 4.0))
         ax = fig.add_subplot(1, 1, 1)
@@ -99,15 +99,15 @@ def goal_entropy(goals: np.ndarray, steps: int, generator: torch.Generator) -> f
     return float(np.mean(values))
 
 
-def print_entropy(runs: dict[str, list[Path]], every: int, length: int) -> None:
+def print_entropy(runs: dict[str, list[Path]], steps: list[int]) -> None:
     generator = torch.Generator().manual_seed(0)
     goals = {label: [achieved_goals(p) for p in paths] for label, paths in runs.items()}
     print("\n| env steps | " + " | ".join(f"{label} entropy, nats (mean; per seed)" for label in runs) + " |")
     print("|---|" + "---|" * len(runs))
-    for i in range(1, length + 1):
-        row = [f"{i * every:,}"]
+    for step in steps:
+        row = [f"{step:,}"]
         for label in runs:
-            values = [goal_entropy(g, i * every, generator) for g in goals[label]]
+            values = [goal_entropy(g, step, generator) for g in goals[label]]
             row.append(f"{np.mean(values):.2f}; {', '.join(f'{v:.2f}' for v in values)}")
         print("| " + " | ".join(row) + " |")
 
