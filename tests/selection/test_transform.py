@@ -137,7 +137,8 @@ class RecordingSelector(ScriptedSelector):
         return super().select(observation, desired_goal, achieved_goal)
 
 
-def test_reset_hands_the_just_ended_episode_to_the_selector(reward_fn):
+def test_reset_hands_every_episode_that_just_ended_to_the_selector(reward_fn):
+    # One pool shared by the resetting envs: every episode that ended on this step, in any env, in env order.
     selector = RecordingSelector()
     env = make_train_env(selector, reward_fn, LENGTHS)
     env.set_seed(0)
@@ -151,12 +152,36 @@ def test_reset_hands_the_just_ended_episode_to_the_selector(reward_fn):
             continue
         recent, lengths = selector.recent[call]
         call += 1
-        for row, env_index in enumerate(ended):
+        episodes = []
+        for env_index in ended:
             s = max(s for s, e in segments(done[env_index]) if e == t)
-            episode = td["next", "achieved_goal"][env_index, s : t + 1]
-            assert int(lengths[row]) == t + 1 - s
-            assert torch.equal(recent[row, : t + 1 - s], episode)
+            episodes.append(td["next", "achieved_goal"][env_index, s : t + 1])
+        pool = torch.cat(episodes)
+        assert recent.shape[0] == 1 and lengths.tolist() == [pool.shape[0]]
+        assert torch.equal(recent[0, : pool.shape[0]], pool)
     assert call == len(selector.recent)
+
+
+def test_every_env_draws_candidates_from_all_episodes_that_ended_together(reward_fn):
+    # Fixed-length episodes end together in every env: each env's candidates must come from all of them
+    # (the reference stores every ended episode before selecting any env's next goal), not only its own.
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from torchrl_mega.selection import AchievedSelector
+
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))  # empty: the pool is the ended episodes
+    selector = AchievedSelector(rb, num_candidates=300)
+    env = make_train_env(selector, reward_fn, (4, 4, 4))
+    env.set_seed(0)
+    direction = torch.tensor([[0.5, 0.0], [0.0, 0.5], [-0.5, -0.5]])  # each env walks its own way
+    td = env.rollout(8, lambda td: td.set("action", direction), break_when_any_done=False)
+    assert bool(td["next", "done"][:, 3].all())  # all three episodes ended at step 4, then the envs reset
+    episodes = td["next", "achieved_goal"][:, :4]  # [3 envs, 4 steps, 2]
+    candidates = selector.last.goals  # [3 envs, 300, 2], drawn at that reset
+    for row in range(3):
+        owner = (candidates[row, :, None, None] == episodes[None]).all(-1).any(-1)  # [300, 3 episodes]
+        assert bool(owner.any(-1).all())  # every candidate is an achieved goal of one of the episodes
+        assert owner.any(0).tolist() == [True, True, True]  # and every env's episode is in every pool
 
 
 def test_three_argument_selectors_still_work(reward_fn):
@@ -164,7 +189,7 @@ def test_three_argument_selectors_still_work(reward_fn):
     assert len(selector.calls) > 1
 
 
-def test_mega_through_the_transform_picks_from_the_episode_that_just_ended(reward_fn):
+def test_mega_through_the_transform_picks_from_the_episodes_that_just_ended(reward_fn):
     # The buffer only holds goals far from the start; the first 5-step episodes stay near the start and are
     # not stored yet when the envs reset. MEGA must pick the next goals from those episodes.
     from tensordict import TensorDict
@@ -179,10 +204,10 @@ def test_mega_through_the_transform_picks_from_the_episode_that_just_ended(rewar
     env = make_train_env(selector, reward_fn, (5, 5))
     env.set_seed(0)
     td = env.rollout(6, break_when_any_done=False)  # random actions; both envs reset after step 5
-    episodes = td["next", "achieved_goal"][:, :5]
+    episodes = td["next", "achieved_goal"][:, :5].reshape(-1, 2)  # both envs' ended episodes: one frontier
     new_goals = td["desired_goal"][:, 5]
     for i in range(2):
-        assert bool((episodes[i] == new_goals[i]).all(-1).any()), "MEGA did not pick its env's frontier"
+        assert bool((episodes == new_goals[i]).all(-1).any()), "MEGA did not pick from the frontier"
 
 
 def test_achievement_on_the_last_step_does_not_count(reward_fn):

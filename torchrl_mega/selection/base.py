@@ -33,10 +33,13 @@ class GoalSelector(nn.Module):
             achieved_goal: the goals achieved at the first state ``[n, G]``.
 
         Keyword Args:
-            recent: ``[n, L, G]`` the achieved goals of the episode that has just ended in each env (the
-                first ``recent_lengths[i]`` of row ``i``), not yet in the replay buffer: candidate selectors
-                add them to their pool, as the reference does (it stores an episode before selecting).
-            recent_lengths: ``[n]`` their lengths (0 where no episode has ended yet).
+            recent: the achieved goals of the episodes that have just ended, not yet in the replay buffer:
+                ``[1, L, G]``, one pool for all ``n`` envs (what
+                :class:`~torchrl_mega.selection.GoalSelectionTransform` passes: every episode that ended on
+                this step, in any env), or ``[n, L, G]`` per env (the first ``recent_lengths[i]`` of row
+                ``i``). Candidate selectors add them to their pool, as the reference does (it stores every
+                ended episode before selecting).
+            recent_lengths: ``[1]`` or ``[n]``, their lengths (0 where no episode has ended yet).
         """
         raise NotImplementedError
 

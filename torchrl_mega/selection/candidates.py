@@ -154,14 +154,16 @@ def sample_with_recent(
     recent_lengths: torch.Tensor,
     key: NestedKey = NEXT_ACHIEVED_KEY,
     device: torch.device | str | None = None,
+    rows: int | None = None,
 ) -> torch.Tensor:
     """``num`` goals per row drawn uniformly with replacement from the union of the stored goals and that
-    row's own recent goals: ``[n, num, G]``.
+    row's recent goals: ``[n, num, G]``.
 
     Row ``i``'s pool is the ``len(replay)`` stored entries plus ``recent[i, :recent_lengths[i]]``; each is
-    equally likely. This is how a just-ended episode, which a TorchRL collector has not yet handed to the
-    buffer when the env resets, joins the candidate pool as the reference's does (it stores an episode the
-    moment it ends, before selecting that env's next goal).
+    equally likely. This is how just-ended episodes, which a TorchRL collector has not yet handed to the
+    buffer when the envs reset, join the candidate pool as the reference's do (it stores every ended episode
+    before selecting any env's next goal). A ``recent`` of one row (``[1, L, G]``, ``[1]``) is one pool
+    shared by all ``rows`` rows.
 
     Args:
         replay: a replay buffer over a tensor storage (may be empty).
@@ -170,6 +172,7 @@ def sample_with_recent(
         recent_lengths: ``[n]`` integer lengths.
         key: the stored entry. Defaults to ``("next", "achieved_goal")``.
         device: device of the result. Defaults to ``recent``'s.
+        rows: number of rows ``n`` when ``recent`` is one shared row. Defaults to ``recent.shape[0]``.
 
     Raises:
         RuntimeError: a row's pool is empty (empty buffer and no recent goals in that row).
@@ -187,6 +190,9 @@ def sample_with_recent(
     """
     device = torch.device(device) if device is not None else recent.device
     n_stored = len(replay)
+    if rows is not None and recent.shape[0] == 1 and rows != 1:  # one pool shared by every row
+        recent = recent.expand(rows, *recent.shape[1:])
+        recent_lengths = recent_lengths.reshape(1).expand(rows)
     lengths = recent_lengths.to(device=device, dtype=torch.long)
     total = lengths + n_stored
     if n_stored == 0 and not bool((total > 0).all()):
@@ -218,9 +224,9 @@ def sample_candidates(
     """``num_candidates`` goal candidates for each of ``num_envs`` envs: ``[num_envs, num_candidates, G]``.
 
     Each env gets its own independent draw, uniform with replacement over all stored achieved goals, and,
-    given ``recent`` / ``recent_lengths`` (``[num_envs, L, G]`` / ``[num_envs]``: the episode that has just
-    ended in each env), over the union of the stored goals and that env's recent ones
-    (:func:`sample_with_recent`).
+    given ``recent`` / ``recent_lengths`` (``[num_envs, L, G]`` / ``[num_envs]`` per env, or ``[1, L, G]`` /
+    ``[1]`` shared by all: the episodes that have just ended), over the union of the stored goals and the
+    recent ones (:func:`sample_with_recent`).
 
     Example:
         >>> import torch
@@ -234,5 +240,7 @@ def sample_candidates(
     if recent is not None:
         if recent_lengths is None:
             raise ValueError("recent goals need recent_lengths")
-        return sample_with_recent(replay, num_candidates, recent, recent_lengths, key, device=device)
+        return sample_with_recent(
+            replay, num_candidates, recent, recent_lengths, key, device=device, rows=num_envs
+        )
     return sample_stored(replay, (num_envs, num_candidates), key, device=device)

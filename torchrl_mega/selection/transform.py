@@ -55,12 +55,14 @@ class GoalSelectionTransform(Transform):
     transform, which keeps the rows that are not being reset (the parent env's reset entry, e.g. ``"_reset"``,
     says which are) and starts the others.
 
-    The transform also keeps the achieved goals of every env's running episode. When an env resets, the
-    goals of the episode that has just ended there go to the selector with the new episode's start
-    (``recent`` / ``recent_lengths`` of :meth:`~GoalSelector.select`), so that this episode, MEGA's newest
-    frontier, is a goal candidate: a TorchRL collector resets an env before the training loop can store the
-    episode in the replay buffer, while the reference stores it first. If your loop stores episodes before
-    the env resets, pass ``ended_episode_candidates=False`` (the episode would otherwise count twice).
+    The transform also keeps the achieved goals of every env's running episode. When envs reset, the goals
+    of every episode that has just ended, in any env, go to the selector with the new episodes' starts as
+    one pool shared by all resetting envs (``recent`` ``[1, L, G]`` / ``recent_lengths`` of
+    :meth:`~GoalSelector.select`), so that these episodes, MEGA's newest frontier, are goal candidates of
+    every env: a TorchRL collector resets an env before the training loop can store the episode in the
+    replay buffer, while the reference stores every ended episode before it selects any env's next goal.
+    If your loop stores episodes before the env resets, pass ``ended_episode_candidates=False`` (the
+    episodes would otherwise count twice).
 
     When an episode ends, the selector's :meth:`~GoalSelector.episode_end` receives its intrinsic success
     (the cutoff mechanism learns from it), its first observation and its behavioural goal, and, if it takes
@@ -258,15 +260,23 @@ class GoalSelectionTransform(Transform):
         start[rows] = observation[rows].detach()
 
     def _ended_episodes(self, reset: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-        """The achieved goals ``[n, L, G]`` and lengths ``[n]`` of the episodes that just ended in the
-        resetting envs (``None`` before any step, or when ``ended_episode_candidates`` is off)."""
+        """The achieved goals of every episode that just ended, in any env, as one pool shared by all the
+        resetting envs: ``[1, L, G]`` and its length ``[1]`` (``None`` before any step, or when
+        ``ended_episode_candidates`` is off).
+
+        The reference stores every ended episode before it selects any env's next goal, so each env's
+        candidates include the frontier episodes of the other envs too (with fixed-length episodes all envs
+        end together)."""
         goals, lengths = self._episode_goals, self._episode_lengths
         if not self.ended_episode_candidates or goals is None or lengths is None:
             return None, None
         flat = reset.reshape(-1).to(goals.device)
         if flat.shape[0] != goals.shape[0]:
             return None, None
-        return goals[flat, : max(self._longest_bound, 1)], lengths[flat]
+        ended, ended_lengths = goals[flat, : max(self._longest_bound, 1)], lengths[flat]
+        keep = torch.arange(ended.shape[1], device=ended.device) < ended_lengths[:, None]
+        pool = ended[keep]  # [sum of lengths, G], env by env
+        return pool.unsqueeze(0), torch.tensor([pool.shape[0]], device=pool.device)
 
     def _append_goals(self, achieved: torch.Tensor) -> None:
         """Adds this step's achieved goals ``[*batch, G]`` to every env's running episode."""
