@@ -128,14 +128,15 @@ def train(
             agent.normalizer.update(torch.cat([batch["observation"], batch["desired_goal"]], -1))
             replay.extend(batch)
         relabeler.future_only = progress.env_steps < cfg.train.relabel_warmup_steps
-        for _ in range(schedule.steps_for(n, len(replay))):
-            with timer.phase("relabel"):
-                sample = replay.sample().to(cfg.device)
-            with timer.phase("optimisation"):
-                losses.add(agent.update(sample))
-            progress.optim_steps += 1
-            with timer.phase("density"):  # density refits and the selectors' other models
-                selector.optimization_step(progress.optim_steps)
+        for _ in range(schedule.calls_for(n)):  # from env step 1, the warm-up included
+            if schedule.updates(len(replay)):  # the agent waits for min_buffer stored transitions
+                with timer.phase("relabel"):
+                    sample = replay.sample().to(cfg.device)
+                with timer.phase("optimisation"):
+                    losses.add(agent.update(sample))
+                progress.optim_steps += 1
+            with timer.phase("density"):  # density refits and the selectors' other models, on their cadences
+                selector.optimization_step(schedule.calls)
         end = progress.env_steps >= cfg.train.total_steps  # then the final evaluation and checkpoint follow
         if progress.eval_cadence.due(progress.env_steps) and not end:
             with timer.phase("evaluation"):

@@ -58,15 +58,21 @@ def starts(replay, n):
 def test_scores_match_an_independent_computation(hindsight_replay, agent):
     replay = hindsight_replay
     selector = make(replay, agent, cutoff=True)
-    selector.optimization_step(1)  # achieved-goal KDE and the two conditional KDEs (the first step fits all)
-    assert selector.conditional_fitted
+    selector.optimization_step(1)  # the achieved-goal KDE; the conditional ones are off their cadence
+    assert not selector.conditional_fitted
     obs, env_goal, ag = starts(replay, 2)
     goals = selector.select(obs, env_goal, ag)
+    assert selector.conditional_fitted  # force-fitted before their first use, as the reference
     ctx = selector.last
     achieved, score = ctx.extra["achieved"], ctx.extra["score"]
     n, num, k, g = achieved.shape
     assert (n, num, k, g) == (2, 20, 10, 2)
-    assert torch.equal(achieved[:, :, 0], ctx.goals)  # one of the K is the candidate itself
+    # the reference's potential achieved goals: the candidate and the next K - 1 of the flat candidate list
+    # of all envs, wrapping around
+    flat = ctx.goals.reshape(n * num, g)
+    for j in (0, 5, 19, 25, 39):
+        expected_window = flat[[(j + i) % (n * num) for i in range(k)]]
+        assert torch.equal(achieved.reshape(n * num, k, g)[j], expected_window)
     # q(g'|g) = p(g, g') / p_bg(g), normalised over the K
     pairs = torch.cat([ctx.goals.unsqueeze(2).expand_as(achieved), achieved], -1)
     log_q = (
@@ -76,27 +82,74 @@ def test_scores_match_an_independent_computation(hindsight_replay, agent):
     q = np.exp(log_q - log_q.max(-1, keepdims=True))
     q /= q.sum(-1, keepdims=True)
     np.testing.assert_allclose(ctx.extra["conditional"].numpy(), q, rtol=2e-3, atol=1e-6)
-    # Eq. 9 with p = p_ag(g') (the achieved-goal KDE's density) and eta = 1 / stored transitions
+    # Eq. 9 with p = p_ag(g') (the achieved-goal KDE's density) and eta = 1 / stored transitions, as the
+    # reference scales it: mean over the K of q * dH / eta
     p = np.exp(log_density(selector.density.model, achieved))
     eta = 1.0 / len(replay)
     dh = p * np.log(p) - (p + eta) * np.log(p + eta)
-    expected = (q * dh).sum(-1)
+    expected = (q * dh / eta).mean(-1)
     np.testing.assert_allclose(score.numpy(), expected, rtol=2e-3)
-    # the valid candidate of largest score was chosen
-    best = score.masked_fill(~ctx.valid, -np.inf).argmax(1)
+    # the reference's argmin: -gain where valid, Q * -1e-8 under the cutoff
+    ranked = np.where(ctx.valid.numpy(), -expected, ctx.q.double().numpy() * -1e-8)
     for i in range(n):
-        if ctx.valid[i].any():
-            assert torch.equal(goals[i], ctx.goals[i, best[i]])
+        assert torch.equal(goals[i], ctx.goals[i, int(ranked[i].argmin())])
 
 
-def test_before_the_conditional_fit_it_is_mega(pointmaze_replay):
+def test_an_invalid_candidate_beats_a_valid_one_of_negative_gain(pointmaze_replay):
+    # The reference ranks invalid candidates at Q * -1e-8 (tiny, positive) and valid ones at -gain: a valid
+    # candidate in a dense region (negative gain) loses to an invalid one, one of positive gain wins.
+    from torchrl_mega.selection.selectors import Candidates
+
+    selector = make(pointmaze_replay, every=50)
+    selector.optimization_step(1)
+    selector.fit_conditional()
+    goals = selector.density.model.samples[:4].reshape(1, 4, 2)  # candidates inside the fitted data
+    ctx = Candidates(
+        torch.zeros(1, 2),
+        torch.zeros(1, 2),
+        torch.zeros(1, 2),
+        goals,
+        q=torch.tensor([[-1.0, -2.0, -20.0, -30.0]]),
+        valid=torch.tensor([[True, True, False, False]]),
+    )
+    score, _ = selector.scores(goals, selector.potential_achieved(goals))
+    gains = [-1.0, -0.5]  # both valid candidates of negative gain: an invalid one wins
+    selector.scores = lambda g, a: (torch.tensor([gains + [5.0, 6.0]], dtype=torch.float64), score)
+    assert int(selector._choose(ctx)) == 2  # argmin of (1, 0.5, 2e-7, 3e-7): the invalid one of highest Q
+    gains[1] = 0.1  # a valid candidate of positive gain beats every invalid one
+    selector.scores = lambda g, a: (torch.tensor([gains + [5.0, 6.0]], dtype=torch.float64), score)
+    assert int(selector._choose(ctx)) == 1
+
+
+def test_the_conditional_is_force_fitted_before_its_first_use(pointmaze_replay):
     selector = make(pointmaze_replay, every=50)
     selector.density.fit()  # only the achieved-goal KDE
     assert selector.density.fitted and not selector.conditional_fitted
     obs, env_goal, ag = starts(pointmaze_replay, 3)
-    goals = selector.select(obs, env_goal, ag)
-    log_p = selector.density.model.log_prob(selector.last.goals)
-    assert torch.equal(goals, selector.last.goals[torch.arange(3), log_p.argmin(1)])
+    selector.select(obs, env_goal, ag)
+    assert selector.conditional_fitted and "score" in selector.last.extra  # scored by entropy gain, not MEGA
+
+
+def test_the_forced_fit_uses_the_pairs_of_episodes_that_just_ended():
+    # An empty buffer: the first selection's pool is the ended episodes; their (behavioural, achieved) pairs
+    # come with them and fit the conditional, so the first pick is already an entropy-gain pick.
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    selector = make(rb, every=50)
+    achieved = torch.rand(1, 30, 2)
+    behavioural = torch.full((1, 30, 2), 0.5)
+    start = torch.zeros(2, 2)
+    selector.select(
+        start,
+        start,
+        start,
+        recent=achieved,
+        recent_lengths=torch.tensor([30]),
+        recent_behavioural=behavioural,
+    )
+    assert selector.conditional_fitted and "score" in selector.last.extra
+    assert torch.allclose(selector.behavioural_density.mean, torch.tensor(0.5))  # on the handed-over pairs
 
 
 def test_conditional_cadence_and_state(pointmaze_replay):
@@ -107,7 +160,7 @@ def test_conditional_cadence_and_state(pointmaze_replay):
         selector.optimization_step(step)
         if not torch.equal(before, selector.joint_density.samples):
             refits.append(step)
-    assert refits == [1, 4, 7]  # counted from the first optimisation step
+    assert refits == [3, 6]  # calls k, 2k, ... as the reference's `call % k == 0`
     assert selector.joint_density.samples.shape == (2000, 4)  # (behavioural, achieved) pairs
     fresh = make(pointmaze_replay, every=3)
     fresh.load_state_dict(selector.state_dict())

@@ -100,25 +100,25 @@ def test_batches_are_drawn_with_replacement_from_the_most_recent(pointmaze_repla
 def test_training_waits_for_more_than_a_batch_of_episodes(pointmaze_replay):
     disc = small_disc(pointmaze_replay, batch_size=100)
     disc.episode_end(*numbered(0, 100))
-    disc.optimization_step(251)
+    disc.optimization_step(250)
     assert int(disc.trainings) == 0  # 100 recorded: not more than a batch
     disc.episode_end(*numbered(100, 1))
-    disc.optimization_step(252)
+    disc.optimization_step(251)
     assert int(disc.trainings) == 0  # off the cadence
-    disc.optimization_step(501)
+    disc.optimization_step(500)
     assert int(disc.trainings) == 1
 
 
-def test_training_cadence_counts_from_the_first_step(pointmaze_replay):
+def test_training_cadence_fires_at_multiples_of_its_period(pointmaze_replay):
     disc = small_disc(pointmaze_replay)
     disc.episode_end(*numbered(0, 150))
     trained_at = []
-    for step in range(1, 1001):  # step 1 is the first optimisation step
+    for step in range(1, 1001):  # the training loop's optimisation calls, from the first env step
         before = int(disc.trainings)
         disc.optimization_step(step)
         if int(disc.trainings) > before:
             trained_at.append(step)
-    assert trained_at == [1, 251, 501, 751]  # the first optimisation step starts the count
+    assert trained_at == [250, 500, 750, 1000]  # the reference's `call % 250 == 0`
 
 
 def test_learns_a_separable_target(pointmaze_replay, agent):

@@ -42,7 +42,9 @@ def test_alpha_formula():
 def test_kl_and_alpha_with_known_densities(constant_goal_replay):
     selector = omega(constant_goal_replay, kl_every=100)
     assert float(selector.alpha) == 0.0 and math.isnan(float(selector.kl))  # until the first fit
-    selector.optimization_step(1)  # the cadence counts from the first optimisation step: 1, 101, ...
+    selector.optimization_step(99)
+    assert float(selector.alpha) == 0.0  # off the cadence: calls 100, 200, ...
+    selector.optimization_step(100)
     # p_dg: 1,000 copies of C in the achieved-goal z-space, so log p_dg(C) = log N(0; 0, h^2 I) in 2-D
     log_p_dg = -math.log(2 * math.pi * 0.1**2)
     log_p_ag = float(selector.density.model.log_prob(C.unsqueeze(0)).double())

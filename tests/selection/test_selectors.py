@@ -164,10 +164,10 @@ def test_density_refit_cadence_and_entropy(pointmaze_replay):
         density.maybe_fit(step)
         if not torch.equal(before, density.model.samples):
             fitted_at.append(step)
-    # counted from the first optimisation step, as the reference: 1, 3, 5, 7
-    assert fitted_at == [1, 3, 5, 7] and int(density.fits) == 4
+    # the reference's `call % k == 0`: calls 2, 4, 6
+    assert fitted_at == [2, 4, 6] and int(density.fits) == 3
     assert density.model.samples.shape == (500, 2)
-    # entropy estimated at fits 1 and 3 in goal units, from the KDE's own samples: close to the value on the
+    # entropy estimated at calls 2, 4, 6 in goal units, from the KDE's own samples: close to the value on the
     # stored goals
     reference = float(density.model.entropy(stored(pointmaze_replay)))
     assert abs(density.metrics()["ag_entropy"] - reference) < 0.5

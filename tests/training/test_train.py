@@ -269,3 +269,22 @@ def test_every_selector_and_density_pairing_trains(tmp_path, selector, density):
     assert f"done: pointmaze / {selector} / ddpg, 400 env steps" in proc.stdout
     scalars = tmp_path / "run" / "logs" / "scalars"
     assert (scalars / "intrinsic_success.csv").exists()
+
+
+def test_selector_models_run_from_the_first_env_step_before_any_update(tmp_path):
+    # The reference calls every module's optimisation hook every optimize_every env steps from env step 1:
+    # the KDE is refitted during the warm-up although the agent has not updated once (min_buffer not met).
+    args = [
+        *SHORT_EPISODES,
+        "env=pointmaze",
+        "selector=mega",
+        "train.total_steps=200",
+        "train.min_buffer=100000",
+    ]
+    proc = run([*args, "train.log_every=200", f"hydra.run.dir={tmp_path}/run"], tmp_path)
+    assert "200 env steps, 0 optimisation steps" in proc.stdout
+    fits = (tmp_path / "run" / "logs" / "scalars" / "density_fits.csv").read_text().split()
+    state = torch.load(tmp_path / "run" / "checkpoint" / "state.pt", weights_only=False)
+    assert state["schedule"]["calls"] == 200  # optimize_every 1 from the first env step
+    # a fit on every call once the first episodes (40 steps, 2 envs) are stored, beside the forced first one
+    assert float(fits[-1].split(",")[-1]) > 100

@@ -9,7 +9,7 @@ from torchrl.data import ReplayBuffer
 
 from torchrl_mega.density import KDEDensity
 from torchrl_mega.keys import GoalKeys, resolve
-from torchrl_mega.selection.candidates import num_stored, sample_candidates, sample_stored
+from torchrl_mega.selection.candidates import num_stored, stored
 from torchrl_mega.selection.cutoff import QCutoff
 from torchrl_mega.selection.entropy import expected_entropy_gain
 from torchrl_mega.selection.selectors import (
@@ -17,7 +17,6 @@ from torchrl_mega.selection.selectors import (
     CandidateSelector,
     QFunction,
     ReplayDensity,
-    masked_argmax,
     masked_argmin,
     masked_sample,
     on_cadence,
@@ -31,16 +30,21 @@ class EntropyGainSelector(CandidateSelector):
 
     ``q(g'|g) = p(g, g') / p_bg(g)`` with two KDEs: ``p_bg`` on stored behavioural goals and ``p`` on
     concatenated (behavioural, achieved) pairs of the same transitions (dimension ``2G``), refitted every
-    ``conditional_fit_every`` optimisation steps (method details: every ``T``) on ``conditional_samples``
-    (10,000) pairs. For each candidate ``g_j``, ``K = num_achieved`` (10) potential achieved goals are used:
-    the candidate itself and ``K - 1`` stored achieved goals drawn uniformly; ``q(g'_i | g_j)`` is normalised
-    over those ``K`` (so ``p_bg(g_j)``, constant in ``i``, cancels; it is computed to follow the appendix).
-    The score is ``sum_i q(g'_i|g_j) dH(p_ag(g'_i))`` with ``dH(p) = p log p - (p + eta) log(p + eta)``,
-    ``eta = 1 / (number of stored transitions)`` and ``p_ag`` the achieved-goal density model's density (the
-    KDE's, in its z-scored space). For small ``eta``, ``dH / eta ~ -1 - log p``, so the score ranks
-    candidates by the expected surprise of what pursuing them achieves; computed in float64.
+    ``conditional_fit_every`` optimisation calls (method details: every ``T``) on ``conditional_samples``
+    (10,000) pairs, and force-fitted before their first use (on the stored pairs, and on the episodes that
+    have just ended when the transform hands them over with their behavioural goals, ``recent_behavioural``).
+    As the reference, the ``K = num_achieved`` (10) potential achieved goals of a candidate are that
+    candidate and the next ``K - 1`` of the flat list of all envs' candidates (wrapping around);
+    ``q(g'_i | g_j)`` is normalised over those ``K`` (so ``p_bg(g_j)``, constant in ``i``, cancels; it is
+    computed to follow the appendix). The gain is ``mean_i q(g'_i|g_j) dH(p_ag(g'_i)) / eta`` with
+    ``dH(p) = p log p - (p + eta) log(p + eta)``, ``eta = 1 / (number of stored transitions)`` and ``p_ag``
+    the achieved-goal density model's density (the KDE's, in its z-scored space); for small ``eta``,
+    ``dH / eta ~ -1 - log p``, the expected surprise of what pursuing a candidate achieves. Computed in
+    float64.
 
-    Before the conditional KDEs are first fitted it behaves like MEGA (lowest density), and before the
+    The pick is the reference's argmin over ``-gain`` for valid candidates and ``Q * -1e-8`` (a tiny positive
+    number) for those under the cutoff: a valid candidate of positive gain beats every invalid one, and an
+    invalid one beats a valid candidate of negative gain (a dense region, ``p > 1/e``). Before the
     achieved-goal model is fitted it picks uniformly among valid candidates.
 
     Args:
@@ -53,7 +57,7 @@ class EntropyGainSelector(CandidateSelector):
         cutoff: a :class:`QCutoff` or ``None``.
         num_candidates: ``N``. Defaults to 100.
         num_achieved: ``K``, potential achieved goals per candidate (one is the candidate). Defaults to 10.
-        conditional_fit_every: optimisation steps between refits of the two KDEs (the episode length ``T``).
+        conditional_fit_every: optimisation calls between refits of the two KDEs (the episode length ``T``).
         conditional_samples: pairs per refit. Defaults to 10,000.
         kernel, bandwidth: of the two KDEs. Default to Gaussian, 0.1.
         candidate_key: the stored achieved goal (candidates, the pairs' second half). Defaults to
@@ -115,6 +119,7 @@ class EntropyGainSelector(CandidateSelector):
         device = density.device
         self.behavioural_density = KDEDensity(kernel=kernel, bandwidth=bandwidth).to(device)
         self.joint_density = KDEDensity(kernel=kernel, bandwidth=bandwidth).to(device)
+        self._recent_pairs: tuple[torch.Tensor, torch.Tensor] | None = None  # during select() only
 
     @property
     def conditional_fitted(self) -> bool:
@@ -126,16 +131,51 @@ class EntropyGainSelector(CandidateSelector):
             self.fit_conditional()
 
     @torch.no_grad()
-    def fit_conditional(self) -> bool:
-        """Refits ``p_bg`` and the joint KDE on fresh (behavioural, achieved) pairs (False: empty buffer)."""
-        if num_stored(self.replay) == 0:
+    def select(
+        self,
+        observation: torch.Tensor,
+        desired_goal: torch.Tensor,
+        achieved_goal: torch.Tensor,
+        *,
+        recent: torch.Tensor | None = None,
+        recent_lengths: torch.Tensor | None = None,
+        recent_behavioural: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """:meth:`CandidateSelector.select`; ``recent_behavioural`` (``[1, L, G]``, the behavioural goal of
+        each of ``recent``'s achieved goals) lets the forced first fit of the conditional use those pairs."""
+        self._recent_pairs = None
+        if recent is not None and recent_behavioural is not None and recent.shape[0] == 1:
+            length = int(recent_lengths.reshape(-1)[0])
+            self._recent_pairs = (recent_behavioural[0, :length], recent[0, :length])
+        try:
+            return super().select(
+                observation, desired_goal, achieved_goal, recent=recent, recent_lengths=recent_lengths
+            )
+        finally:
+            self._recent_pairs = None
+
+    @torch.no_grad()
+    def fit_conditional(self, extra: tuple[torch.Tensor, torch.Tensor] | None = None) -> bool:
+        """Refits ``p_bg`` and the joint KDE on fresh (behavioural, achieved) pairs drawn uniformly from the
+        stored ones and ``extra`` (``([M, G], [M, G])`` pairs not yet stored); False when there are none."""
+        stored_pairs = num_stored(self.replay)
+        more = 0 if extra is None else int(extra[0].shape[0])
+        if stored_pairs + more == 0:
             return False
-        behavioural, achieved = sample_stored(
-            self.replay,
-            self.conditional_samples,
-            [self.behavioural_key, self.candidate_key],
-            device=self.density.device,
-        )
+        device = self.density.device
+        index = torch.randint(stored_pairs + more, (self.conditional_samples,), device=device)
+        if more:
+            behavioural = extra[0].to(device)[(index - stored_pairs).clamp_min(0)]
+            achieved = extra[1].to(device)[(index - stored_pairs).clamp_min(0)]
+        if stored_pairs:
+            pairs = [stored(self.replay, k) for k in (self.behavioural_key, self.candidate_key)]
+            picked = [p[index.clamp_max(stored_pairs - 1).to(p.device)].to(device) for p in pairs]
+            if more:
+                from_extra = (index >= stored_pairs)[:, None]
+                behavioural = torch.where(from_extra, behavioural.to(picked[0].dtype), picked[0])
+                achieved = torch.where(from_extra, achieved.to(picked[1].dtype), picked[1])
+            else:
+                behavioural, achieved = picked
         self.behavioural_density.fit(behavioural)
         self.joint_density.fit(torch.cat([behavioural, achieved], -1))
         return True
@@ -154,23 +194,33 @@ class EntropyGainSelector(CandidateSelector):
         log_bg = self.behavioural_density.log_prob(goals).unsqueeze(-1)
         q = torch.softmax((log_joint - log_bg).double(), -1)
         p = self.density.log_prob(achieved.reshape(-1, achieved.shape[-1])).double().exp()
-        eta = 1.0 / num_stored(self.replay)
-        score = expected_entropy_gain(q, p.reshape(*achieved.shape[:-2], k), eta)
+        eta = 1.0 / max(num_stored(self.replay), 1)
+        score = expected_entropy_gain(q, p.reshape(*achieved.shape[:-2], k), eta) / (k * eta)
         return score, q
+
+    def potential_achieved(self, goals: torch.Tensor) -> torch.Tensor:
+        """``[n, N, K, G]``: for candidate ``j`` of the flat list of all envs' candidates, candidates ``j`` to
+        ``j + K - 1`` (wrapping around), as the reference (the first is the candidate itself)."""
+        n, num, g = goals.shape
+        flat = goals.reshape(n * num, g)
+        index = torch.arange(n * num, device=goals.device)[:, None] + torch.arange(
+            self.num_achieved, device=goals.device
+        )
+        return flat[index % (n * num)].reshape(n, num, self.num_achieved, g)
 
     def _choose(self, ctx: Candidates) -> torch.Tensor:
         log_density = self._candidate_log_density(ctx)
         if log_density is None:
             return masked_sample(torch.zeros_like(ctx.valid, dtype=torch.float32), ctx.valid)
         if not self.conditional_fitted:
+            self.fit_conditional(self._recent_pairs)  # forced before the first use, as the reference
+        if not self.conditional_fitted:  # no pair anywhere yet (an empty buffer, no pairs handed over)
             return masked_argmin(log_density, ctx.valid)
-        n, num, g = ctx.goals.shape
-        others = sample_candidates(
-            self.replay, n, num * (self.num_achieved - 1), self.candidate_key, device=ctx.goals.device
-        )
-        achieved = torch.cat([ctx.goals.unsqueeze(2), others.reshape(n, num, self.num_achieved - 1, g)], 2)
+        achieved = self.potential_achieved(ctx.goals)
         score, q = self.scores(ctx.goals, achieved)
         ctx.extra.update(achieved=achieved, conditional=q, score=score)
-        index = masked_argmax(score, ctx.valid)
+        # the reference's argmin: -gain where valid, Q * -1e-8 (tiny, positive) under the cutoff
+        ranked = -score if ctx.q is None else torch.where(ctx.valid, -score, ctx.q.double() * -1e-8)
+        index = ranked.argmin(-1)
         self._mean("entropy_gain_score", score.gather(1, index[:, None]))
         return index

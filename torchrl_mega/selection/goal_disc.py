@@ -42,7 +42,8 @@ class GoalDiscSelector(CandidateSelector):
     over by the goal-selection transform through :meth:`episode_end` (start observation, behavioural goal,
     and the target: whether that goal was achieved during the episode), kept in a ring of the ``history``
     (200) most recent.
-    Every ``train_every`` (250) optimisation steps, counted from the first one (steps 1, 251, ...), once
+    Every ``train_every`` (250) optimisation calls (calls 250, 500, ...: the training loop's calls, made every
+    ``optimize_every`` env steps from the first env step, before the agent's first update too), once
     more than ``batch_size`` episodes were recorded, it takes ``train_steps`` (1) Adam steps of binary cross
     entropy, each on ``batch_size`` (100) episodes drawn with replacement from that ring. The target is
     whether the goal was achieved at any step, the last one included (``achieved`` of :meth:`episode_end`,

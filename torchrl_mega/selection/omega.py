@@ -114,7 +114,7 @@ class OMEGASelector(MEGASelector):
 
     def optimization_step(self, step: int) -> None:
         super().optimization_step(step)  # the achieved-goal model first: p_dg uses its statistics
-        if on_cadence(step, self.kl_every):  # 1, 1 + kl_every, ...: from the first optimisation step
+        if on_cadence(step, self.kl_every):  # calls kl_every, 2 kl_every, ... (from the first env step)
             self.update_alpha()
 
     @torch.no_grad()

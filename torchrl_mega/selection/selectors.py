@@ -85,13 +85,14 @@ def module_device(module: nn.Module | None, default: torch.device | str = "cpu")
 
 
 def on_cadence(step: int, every: int) -> bool:
-    """Whether 1-based ``step`` is on a cadence of ``every`` counted from the first: 1, 1 + every, ...
+    """Whether 1-based ``step`` is on a cadence of ``every``: ``every``, ``2 * every``, ... (the reference's
+    ``step % every == 0``, its modules counting their own calls from 1).
 
     Example:
         >>> [s for s in range(1, 12) if on_cadence(s, 5)]
-        [1, 6, 11]
+        [5, 10]
     """
-    return (int(step) - 1) % int(every) == 0
+    return int(step) % int(every) == 0
 
 
 # -- the density model paired with its refit cadence ------------------------------------------------------
@@ -100,10 +101,12 @@ class ReplayDensity(nn.Module):
 
     The cadence belongs to the pairing of model and data (appendix C, "Density Modeling"): the KDE is refitted
     at every optimisation step on 10,000 stored achieved goals, the flow takes one Adam step on 1,000 samples
-    every 2 optimisation steps, RND one SGD step on 256 samples every step; cadences count from the first
-    optimisation step. Every ``entropy_every`` fits (from the first), the achieved-goal entropy in goal units
-    is estimated (:meth:`estimate_entropy`, for logging; for RND it is the mean prediction error, not an
-    entropy).
+    every 2 optimisation steps, RND one SGD step on 256 samples every step. ``step`` counts the training
+    loop's optimisation calls, which the reference makes every ``optimize_every`` env steps from the first
+    env step, also during the warm-up before the agent's first update; a cadence ``k`` fires at calls ``k``,
+    ``2k``, ... while the buffer holds data. At every ``entropy_every``-th call (the model fitted), the
+    achieved-goal entropy in goal units is estimated (:meth:`estimate_entropy`, for logging; for RND it is
+    the mean prediction error, not an entropy).
 
     The model (and the fit counter and last entropy) is in the ``state_dict``; the buffer is only referenced.
 
@@ -121,9 +124,9 @@ class ReplayDensity(nn.Module):
     Keyword Args:
         key: the stored entry modelled. Defaults to the layout's ``keys.next("achieved_goal")``.
         keys: the :class:`~torchrl_mega.keys.GoalKeys` layout ``key`` defaults from (default layout if None).
-        fit_every: optimisation steps between fits (KDE 1, flow 2, RND 1).
+        fit_every: optimisation calls between fits (KDE 1, flow 2, RND 1).
         fit_samples: samples per fit (KDE 10,000, flow 1,000, RND 256), drawn uniformly with replacement.
-        entropy_every: fits between entropy estimates. Defaults to 250.
+        entropy_every: optimisation calls between entropy estimates (0: never). Defaults to 250.
         entropy_samples: samples of an entropy estimate. Defaults to 500.
 
     Example:
@@ -181,15 +184,18 @@ class ReplayDensity(nn.Module):
         return bool(self.model.fitted)
 
     def maybe_fit(self, step: int) -> bool:
-        """Refits if ``step`` is on the cadence and the buffer holds data; returns whether it did.
+        """Refits if ``step`` is on the cadence and the buffer holds data; returns whether it did. Then, on
+        the entropy cadence, estimates the entropy.
 
-        ``step`` counts optimisation steps from 1; the cadence counts from the first one (steps 1,
-        ``1 + fit_every``, ...), as the reference's.
+        ``step`` counts optimisation calls from 1; a cadence ``k`` fires at calls ``k``, ``2k``, ... (the
+        reference's ``step % k == 0``).
         """
-        if not on_cadence(step, self.fit_every) or num_stored(self.replay) == 0:
-            return False
-        self.fit()
-        return True
+        fitted = on_cadence(step, self.fit_every) and num_stored(self.replay) > 0
+        if fitted:
+            self.fit()
+        if self.entropy_every > 0 and on_cadence(step, self.entropy_every) and self.fitted:
+            self.entropy.fill_(float(self.estimate_entropy()))
+        return fitted
 
     def fit(self, extra: torch.Tensor | None = None) -> dict[str, float]:
         """One fit on ``fit_samples`` fresh buffer samples (and the periodic entropy estimate).
@@ -208,8 +214,6 @@ class ReplayDensity(nn.Module):
         self.last_fit = self.model.fit(samples)
         self.fits += 1
         self.fitted_on = num_stored(self.replay) + (0 if extra is None else int(extra.shape[0]))
-        if self.entropy_every > 0 and on_cadence(int(self.fits), self.entropy_every):
-            self.entropy.fill_(float(self.estimate_entropy(samples)))
         return self.last_fit
 
     def warn_if_stale(self) -> bool:

@@ -171,6 +171,8 @@ class GoalSelectionTransform(Transform):
         self.ended_episode_candidates = bool(ended_episode_candidates)
         # a selector written against the three-argument select() still works: it just gets no recent goals
         self._selector_takes_recent = _accepts(selector.select, "recent")
+        # the behavioural goal of each recent achieved goal (the entropy-gain selector's pairs)
+        self._selector_takes_pairs = _accepts(selector.select, "recent_behavioural")
         self._episode_end_takes_achieved = _accepts(selector.episode_end, "achieved")
         self._start_observation: torch.Tensor | None = None
         # achieved goals of each env's running episode: [envs, capacity, G], lengths [envs], and an upper
@@ -227,10 +229,14 @@ class GoalSelectionTransform(Transform):
         rows = reset.nonzero(as_tuple=True)
         if rows[0].numel():
             observation = tensordict_reset.get(self.observation_key)
-            recent, recent_lengths = self._ended_episodes(reset)
+            recent, recent_lengths, recent_behavioural = self._ended_episodes(
+                reset, tensordict.get(self.goal_key, None)
+            )
             extra = (
                 {"recent": recent, "recent_lengths": recent_lengths} if self._selector_takes_recent else {}
             )
+            if self._selector_takes_pairs:
+                extra["recent_behavioural"] = recent_behavioural
             chosen = self.selector.select(
                 observation[rows],
                 new_env_goal[rows],
@@ -259,24 +265,31 @@ class GoalSelectionTransform(Transform):
             start = self._start_observation = observation.detach().clone()  # the first reset starts every env
         start[rows] = observation[rows].detach()
 
-    def _ended_episodes(self, reset: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    def _ended_episodes(
+        self, reset: torch.Tensor, goal: torch.Tensor | None
+    ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
         """The achieved goals of every episode that just ended, in any env, as one pool shared by all the
-        resetting envs: ``[1, L, G]`` and its length ``[1]`` (``None`` before any step, or when
-        ``ended_episode_candidates`` is off).
+        resetting envs: ``[1, L, G]``, its length ``[1]`` and the behavioural goal each was achieved under
+        ``[1, L, G]`` (from ``goal``, the goals of the ended episodes; ``None`` when not given). All
+        ``None`` before any step, or when ``ended_episode_candidates`` is off.
 
         The reference stores every ended episode before it selects any env's next goal, so each env's
         candidates include the frontier episodes of the other envs too (with fixed-length episodes all envs
         end together)."""
         goals, lengths = self._episode_goals, self._episode_lengths
         if not self.ended_episode_candidates or goals is None or lengths is None:
-            return None, None
+            return None, None, None
         flat = reset.reshape(-1).to(goals.device)
         if flat.shape[0] != goals.shape[0]:
-            return None, None
+            return None, None, None
         ended, ended_lengths = goals[flat, : max(self._longest_bound, 1)], lengths[flat]
         keep = torch.arange(ended.shape[1], device=ended.device) < ended_lengths[:, None]
         pool = ended[keep]  # [sum of lengths, G], env by env
-        return pool.unsqueeze(0), torch.tensor([pool.shape[0]], device=pool.device)
+        behavioural = None
+        if goal is not None:
+            pursued = goal.reshape(-1, goal.shape[-1]).to(pool.device)[flat]
+            behavioural = pursued.repeat_interleave(ended_lengths, 0).to(pool.dtype).unsqueeze(0)
+        return pool.unsqueeze(0), torch.tensor([pool.shape[0]], device=pool.device), behavioural
 
     def _append_goals(self, achieved: torch.Tensor) -> None:
         """Adds this step's achieved goals ``[*batch, G]`` to every env's running episode."""
