@@ -125,7 +125,10 @@ def train(
         progress.env_steps += n
         progress.episodes += episodes.add_batch(batch)
         with timer.phase("store"):
-            agent.normalizer.update(torch.cat([batch["observation"], batch["desired_goal"]], -1))
+            # the exploration policy feeds the normaliser the states it acts on; during the random warm-up
+            # it is not called, and the states seen are (observation, the env's goal), as the reference's
+            if progress.env_steps - n < cfg.train.random_steps:
+                agent.normalizer.update(torch.cat([batch["observation"], batch["env_goal"]], -1))
             replay.extend(batch)
         relabeler.future_only = progress.env_steps < cfg.train.relabel_warmup_steps
         for _ in range(schedule.calls_for(n)):  # from env step 1, the warm-up included

@@ -167,6 +167,9 @@ class DDPGConfig:
     action_noise: float = 0.1  # Gaussian, in units of max_action
     epsilon: float = 0.1  # epsilon-random actions (go-explore adds to it per env)
     policy_delay: int = 1
+    # sequential: critic step, then the actor against the updated critic (the reference); joint: both losses,
+    # one backward (TorchRL's sota DDPG; the actor trains against the critic of one step earlier)
+    update_order: str = "sequential"
     # Adam's fused kernel (float-rounding equal to its loop); false: its foreach kernel, bit-equal
     fused_adam: bool = True
     # torch.compile of the losses (forward and backward): 13-40 s to compile (a C++ compiler on CPU), then
@@ -174,10 +177,12 @@ class DDPGConfig:
     compile: bool = False
     compile_mode: Optional[str] = None
     norm_eps: float = 1e-8  # normaliser: z-score with sqrt(var + norm_eps) ...
-    # ... floored at this std (Plappert et al.'s floor; the paper's code has none): without it a goal
-    # coordinate the env never varies (FetchPush's heights) is scaled by 1e4 and relabeled goals stop
-    # looking like real ones
-    norm_std_min: float = 0.01
+    # ... floored at this std: 0, none, as the paper's code (Plappert et al. floor it at 0.01: without a floor
+    # a goal coordinate the env never varies, FetchPush's heights, is scaled by ~1e4 and relabeled goals
+    # stop looking like real ones; cpu_fetch_push sets 0.01)
+    norm_std_min: float = 0.0
+    # the running statistics start from a prior (mean 0, variance 1) of this weight, as the reference's
+    norm_prior_count: float = 1e-4
 
 
 @dataclass
@@ -189,6 +194,9 @@ class TD3Config(DDPGConfig):
     target_update_every: int = 80
     policy_noise: float = 0.1  # target smoothing noise, units of max_action
     noise_clip: float = 0.3
+    # reference: target action from the online actor (+ clipped noise), actor loss -min(Q1, Q2);
+    # torchrl: a target actor and -Q1 (Fujimoto et al., TorchRL's TD3Loss)
+    convention: str = "reference"
 
 
 AGENT_SCHEMAS: dict[str, type] = {"ddpg": DDPGConfig, "td3": TD3Config}

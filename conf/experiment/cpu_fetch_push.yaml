@@ -12,6 +12,7 @@ agent:
   hidden: [256, 256, 256]
   action_noise: 0.2
   epsilon: 0.3
+  norm_std_min: 0.01  # Plappert et al.'s std floor: FetchPush's goal height never varies
 train:
   total_steps: 250_000
   num_envs: 2

@@ -184,8 +184,8 @@ def test_compiled_losses_learn_what_eager_ones_do(kind):
     for (name, p), q in zip(eager.named_parameters(), compiled.parameters(), strict=True):
         torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-5, msg=name)
     assert not any("compiled" in key for key in compiled.state_dict()["modules"])
-    assert compiled.__dict__["_compiled"] is not None
-    assert compiled.__getstate__()["_compiled"] is None  # a copy compiles its own, bound to itself
+    assert set(compiled.__dict__["_compiled"]) == {"critic", "actor"}  # one compiled function per loss
+    assert compiled.__getstate__()["_compiled"] == {}  # a copy compiles its own, bound to itself
 
 
 @pytest.mark.parametrize("kind", ["ddpg", "td3"])

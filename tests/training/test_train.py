@@ -288,3 +288,15 @@ def test_selector_models_run_from_the_first_env_step_before_any_update(tmp_path)
     assert state["schedule"]["calls"] == 200  # optimize_every 1 from the first env step
     # a fit on every call once the first episodes (40 steps, 2 envs) are stored, beside the forced first one
     assert float(fits[-1].split(",")[-1]) > 100
+
+
+def test_during_the_random_warm_up_the_normaliser_sees_the_envs_goals(tmp_path):
+    # The reference's policy is not asked to act during the random warm-up, so its normaliser sees the
+    # states with the env's desired goal; MEGA's behavioural goals join the statistics only once it acts.
+    args = [*SHORT_EPISODES, "env=pointmaze", "selector=mega", "train.total_steps=160"]
+    run([*args, "train.random_steps=160", f"hydra.run.dir={tmp_path}/run"], tmp_path)
+    state = torch.load(tmp_path / "run" / "checkpoint" / "state.pt", weights_only=False)
+    extra = next(v for k, v in state["agent"]["modules"].items() if k.endswith("normalizer._extra_state"))
+    assert int(extra["count"]) == 160  # every state acted on, (observation, goal) = 2 + 2 features
+    # the env's goals lie in the far corner's goal region [8.5, 9.325]^2; MEGA's lie near the start
+    assert bool((extra["mean"][2:] > 8.4).all()), extra["mean"]

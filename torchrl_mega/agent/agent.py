@@ -13,7 +13,9 @@ from torchrl.objectives import SoftUpdate
 
 from torchrl_mega.agent.exploration import EpsilonRandomModule
 from torchrl_mega.agent.loss import GoalDDPGLoss, GoalTD3Loss
-from torchrl_mega.agent.normalizer import ObsGoalNormalizer
+from torchrl_mega.agent.normalizer import NormalizerUpdate, ObsGoalNormalizer
+
+UPDATE_ORDERS = ("sequential", "joint")
 
 
 class NonFiniteLossError(RuntimeError):
@@ -26,6 +28,12 @@ class GoalConditionedAgent(nn.Module):
     One call of :meth:`update` is one optimisation step: critic step (Adam, gradient *value* clipping), actor
     step every ``policy_delay`` calls, and a Polyak update of the target networks every
     ``target_update_every`` calls (paper: tau 0.05 every 40 steps; TD3 doubles the interval).
+
+    The order is the reference's (``update_order="sequential"``): critic loss, backward, clip, critic step;
+    then the actor loss against the *updated* critic (its parameters frozen), backward, clip, actor step.
+    ``"joint"`` computes both losses first and takes one backward, as TorchRL's sota DDPG does: the actor then
+    trains against the critic of one step earlier (a close but different algorithm), for one autograd pass
+    less (docs/RESULTS.md, "Speed", measures both).
 
     Args:
         actor, critic: the networks the loss was built from (the actor is the rollout policy).
@@ -47,6 +55,7 @@ class GoalConditionedAgent(nn.Module):
             compiler there), later ones run faster; numbers equal the eager ones within float rounding.
             Defaults to ``False``.
         compile_mode: ``torch.compile``'s ``mode`` (e.g. ``"reduce-overhead"`` for CUDA graphs on a GPU).
+        update_order: ``"sequential"`` (the reference's, default) or ``"joint"`` (see above).
     """
 
     def __init__(
@@ -64,8 +73,12 @@ class GoalConditionedAgent(nn.Module):
         fused: bool = True,
         compile: bool = False,
         compile_mode: str | None = None,
+        update_order: str = "sequential",
     ) -> None:
         super().__init__()
+        if update_order not in UPDATE_ORDERS:
+            raise ValueError(f"update_order must be one of {UPDATE_ORDERS}, got {update_order!r}")
+        self.update_order = update_order
         self.actor = actor
         self.loss = loss
         self.normalizer = normalizer
@@ -81,7 +94,7 @@ class GoalConditionedAgent(nn.Module):
         self.target_updater = SoftUpdate(loss, tau=tau)
         # (not "self.compile": that would hide nn.Module.compile)
         self.compile_losses, self.compile_mode = bool(compile), compile_mode
-        self.__dict__["_compiled"] = None  # made at the first update; never part of the agent's state
+        self.__dict__["_compiled"] = {}  # made at the first update; never part of the agent's state
         self.register_buffer("optim_steps", torch.zeros((), dtype=torch.long))  # saved with the agent
         self._steps = 0  # its host copy: the cadences read it, so no step waits for the device
 
@@ -94,32 +107,22 @@ class GoalConditionedAgent(nn.Module):
         """One optimisation step on a (relabeled) batch; returns detached scalar metrics.
 
         Raises:
-            NonFiniteLossError: if a loss is NaN or infinite (the step is not applied).
+            NonFiniteLossError: if a loss is NaN or infinite (that network's step is not applied; in the
+                sequential order a non-finite actor loss comes after the critic's step was applied).
         """
         step = self._steps
-        critic_loss, info, actor_loss, actor_info = self._losses(batch, step % self.policy_delay == 0)
-        losses = (
-            critic_loss.detach()
-            if actor_loss is None
-            else torch.stack([critic_loss.detach(), actor_loss.detach()])
-        )
-        if not bool(torch.isfinite(losses).all()):  # the one host sync of a step; nothing is touched yet
-            raise NonFiniteLossError(
-                f"non-finite loss at optimisation step {step} (critic {critic_loss.item():.4g}"
-                + ("" if actor_loss is None else f", actor {actor_loss.item():.4g}")
-                + "; the step was not applied)"
-            )
-        # One backward for both: the actor loss reads the critic through detached parameters, so stepping the
-        # critic first would invalidate the actor's graph; neither loss sends gradient into the other network.
-        self.critic_optim.zero_grad(set_to_none=True)
-        self.actor_optim.zero_grad(set_to_none=True)
-        (critic_loss if actor_loss is None else critic_loss + actor_loss).backward()
-        if self.grad_clip is not None:
-            clipped = self.critic_params if actor_loss is None else self.critic_params + self.actor_params
-            torch.nn.utils.clip_grad_value_(clipped, self.grad_clip, foreach=True)
-        self.critic_optim.step()
-        if actor_loss is not None:
-            self.actor_optim.step()
+        update_actor = step % self.policy_delay == 0
+        if self.update_order == "joint":
+            critic_loss, info, actor_loss, actor_info = self._joint_step(batch, update_actor, step)
+        else:
+            critic_loss, info = self._loss("critic", batch)
+            self._check_finite(step, critic_loss)
+            self._step_with(self.critic_optim, self.critic_params, critic_loss)
+            actor_loss = actor_info = None
+            if update_actor:  # against the critic just updated: its detached parameters share its storage
+                actor_loss, actor_info = self._loss("actor", batch)
+                self._check_finite(step, critic_loss, actor_loss, critic_applied=True)
+                self._step_with(self.actor_optim, self.actor_params, actor_loss)
         self.optim_steps += 1
         self._steps += 1
         if self._steps % self.target_update_every == 0:
@@ -134,31 +137,79 @@ class GoalConditionedAgent(nn.Module):
             metrics["action_penalty"] = actor_info["action_penalty"]
         return TensorDict(metrics, [])
 
-    def _losses(self, batch: TensorDictBase, update_actor: bool):
+    def _step_with(
+        self, optim: torch.optim.Optimizer, params: list[torch.Tensor], loss: torch.Tensor
+    ) -> None:
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.grad_clip is not None:
+            torch.nn.utils.clip_grad_value_(params, self.grad_clip, foreach=True)
+        optim.step()
+
+    def _joint_step(self, batch: TensorDictBase, update_actor: bool, step: int):
+        critic_loss, info = self._loss("critic", batch)
+        actor_loss, actor_info = self._loss("actor", batch) if update_actor else (None, None)
+        self._check_finite(step, critic_loss, actor_loss)
+        # One backward for both: the actor loss reads the critic through detached parameters, so stepping the
+        # critic first would invalidate the actor's graph; neither loss sends gradient into the other network.
+        self.critic_optim.zero_grad(set_to_none=True)
+        self.actor_optim.zero_grad(set_to_none=True)
+        (critic_loss if actor_loss is None else critic_loss + actor_loss).backward()
+        if self.grad_clip is not None:
+            clipped = self.critic_params if actor_loss is None else self.critic_params + self.actor_params
+            torch.nn.utils.clip_grad_value_(clipped, self.grad_clip, foreach=True)
+        self.critic_optim.step()
+        if actor_loss is not None:
+            self.actor_optim.step()
+        return critic_loss, info, actor_loss, actor_info
+
+    @staticmethod
+    def _check_finite(
+        step: int,
+        critic_loss: torch.Tensor,
+        actor_loss: torch.Tensor | None = None,
+        critic_applied: bool = False,
+    ) -> None:
+        losses = (
+            critic_loss.detach() if actor_loss is None else torch.stack([critic_loss, actor_loss]).detach()
+        )
+        if bool(torch.isfinite(losses).all()):  # a host sync; nothing of this check's losses is applied yet
+            return
+        applied = "the critic's step was applied, the actor's was not" if critic_applied else "not applied"
+        raise NonFiniteLossError(
+            f"non-finite loss at optimisation step {step} (critic {critic_loss.item():.4g}"
+            + ("" if actor_loss is None else f", actor {actor_loss.item():.4g}")
+            + f"; the step was {applied})"
+        )
+
+    def _loss(self, which: str, batch: TensorDictBase):
+        fn = self.loss.critic_loss if which == "critic" else self.loss.actor_loss
         if not self.compile_losses:
-            return self._compute_losses(batch, update_actor)
-        if self.__dict__["_compiled"] is None:
-            self.__dict__["_compiled"] = torch.compile(self._compute_losses, mode=self.compile_mode)
-        return self.__dict__["_compiled"](batch, update_actor)
+            return fn(batch)
+        compiled = self.__dict__["_compiled"]
+        if which not in compiled:
+            compiled[which] = torch.compile(fn, mode=self.compile_mode)
+        return compiled[which](batch)
 
     def __getstate__(self) -> dict[str, Any]:
-        # the compiled function is bound to this instance: a copy (deepcopy, pickle) compiles its own
+        # the compiled functions are bound to this instance: a copy (deepcopy, pickle) compiles its own
         state = self.__dict__.copy()
-        state["_compiled"] = None
+        state["_compiled"] = {}
         return state
 
-    def _compute_losses(self, batch: TensorDictBase, update_actor: bool):
-        critic_loss, info = self.loss.critic_loss(batch)
-        if not update_actor:
-            return critic_loss, info, None, None
-        return (critic_loss, info, *self.loss.actor_loss(batch))
-
     def exploration_policy(
-        self, action_spec, *, noise: float = 0.1, eps: float = 0.1
+        self, action_spec, *, noise: float = 0.1, eps: float = 0.1, update_normalizer: bool = True
     ) -> TensorDictSequential:
-        """Actor + Gaussian noise (``noise * max_action``) + epsilon-random actions, for collection."""
+        """Actor + Gaussian noise (``noise * max_action``) + epsilon-random actions, for collection.
+
+        With ``update_normalizer`` (default) a :class:`~torchrl_mega.agent.NormalizerUpdate` comes first: the
+        states the policy acts on update the normaliser before the actor normalises them, as the
+        reference's policy does."""
         max_action = self.loss.action_scale
-        modules: list[nn.Module] = [self.actor]
+        modules: list[nn.Module] = []
+        if update_normalizer:
+            modules.append(NormalizerUpdate(self.normalizer, self.actor.in_keys))
+        modules.append(self.actor)
         if noise > 0:
             modules.append(
                 AdditiveGaussianModule(

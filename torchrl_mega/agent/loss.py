@@ -368,17 +368,38 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
         return self._actor_result(q, td.get(self.actor_network.out_keys[0]), tensordict)
 
 
+TD3_CONVENTIONS = ("reference", "torchrl")
+
+
 class GoalTD3Loss(_GoalLossMixin, TD3Loss):
     """TD3 with clipped targets and the action l2 penalty (policy delay is the optimiser's job).
 
     Its losses run through TorchRL's ``TD3Loss`` code (the two critics vmapped, target smoothing noise);
-    :class:`GoalDDPGLoss`'s direct path is not implemented for it.
+    :class:`GoalDDPGLoss`'s direct path is not implemented for it. Two conventions:
+
+    - ``"reference"`` (default, the paper's code): the target action is the *online* actor's at ``s'`` plus
+      clipped noise (there is no target actor), and the actor minimises ``-min(Q1, Q2)``;
+    - ``"torchrl"`` (Fujimoto et al., TorchRL's ``TD3Loss``): a target actor gives the target action, and the
+      actor minimises ``-Q1``.
 
     Keyword Args:
         gamma, action_l2, max_action, clip_target, reduction, use_prioritized_weights: as
             :class:`GoalDDPGLoss`.
         policy_noise: std of the target policy smoothing noise, in units of ``max_action``. Defaults to 0.1.
         noise_clip: its clip, in units of ``max_action``. Defaults to 0.3.
+        convention: ``"reference"`` or ``"torchrl"`` (above). Defaults to ``"reference"``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_mega.agent import make_actor_critic
+        >>> actor, critic, _ = make_actor_critic(3, 2, 2, 1.0, hidden=(16,))
+        >>> loss = GoalTD3Loss(actor, critic)
+        >>> "target_actor_network_params" in dict(loss.named_children())  # the online actor gives a'
+        False
+        >>> torchrl = GoalTD3Loss(actor, critic, convention="torchrl")
+        >>> "target_actor_network_params" in dict(torchrl.named_children())
+        True
     """
 
     def __init__(
@@ -394,7 +415,10 @@ class GoalTD3Loss(_GoalLossMixin, TD3Loss):
         noise_clip: float = 0.3,
         reduction: str | None = None,
         use_prioritized_weights: str | bool = "auto",
+        convention: str = "reference",
     ) -> None:
+        if convention not in TD3_CONVENTIONS:
+            raise ValueError(f"convention must be one of {TD3_CONVENTIONS}, got {convention!r}")
         super().__init__(
             actor_network,
             qvalue_network,
@@ -403,11 +427,13 @@ class GoalTD3Loss(_GoalLossMixin, TD3Loss):
             policy_noise=policy_noise * max_action,
             noise_clip=noise_clip * max_action,
             loss_function="l2",
-            delay_actor=True,
+            # without a target actor TorchRL's value loss takes the online actor's (detached) parameters
+            delay_actor=convention == "torchrl",
             delay_qvalue=True,
             reduction=reduction,
             use_prioritized_weights=use_prioritized_weights,
         )
+        self.convention = convention
         self._setup_goal_loss(gamma, action_l2, max_action, clip_target)
 
     def _estimator_value_network(self):
@@ -427,5 +453,6 @@ class GoalTD3Loss(_GoalLossMixin, TD3Loss):
             self.num_qvalue_nets, *td.batch_size
         )
         q = self._vmap_qvalue_network00(q_td, self._cached_detach_qvalue_network_params)
-        q = q.get(self.tensor_keys.state_action_value).squeeze(-1)[0]
+        q = q.get(self.tensor_keys.state_action_value).squeeze(-1)
+        q = q.min(0)[0] if self.convention == "reference" else q[0]
         return self._actor_result(q, action, tensordict)

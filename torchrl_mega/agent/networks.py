@@ -55,7 +55,8 @@ class GoalActor(nn.Module):
 
 
 class GoalCritic(nn.Module):
-    """``Q(s, g, a) = MLP(concat(normalise(concat(obs, goal)), a / max_action))``."""
+    """``Q(s, g, a) = MLP(concat(normalise(concat(obs, goal)), a))``: the raw action, as the reference feeds
+    it (not ``a / max_action``; ``max_action`` is kept for reference only)."""
 
     def __init__(self, normalizer: ObsGoalNormalizer, action_dim: int, max_action: float, **mlp_kwargs):
         super().__init__()
@@ -65,7 +66,7 @@ class GoalCritic(nn.Module):
 
     def forward(self, observation: torch.Tensor, goal: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         x = self.normalizer(torch.cat([observation, goal], -1))
-        return self.net(torch.cat([x, action / self.max_action], -1))
+        return self.net(torch.cat([x, action], -1))
 
 
 def make_actor_critic(

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import torch
+from tensordict import NestedKey, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torch import nn
+from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_mega.stats import RunningMeanStd
 
@@ -14,8 +18,11 @@ class ObsGoalNormalizer(nn.Module):
     """Clip raw inputs, z-score them with running statistics, clip again.
 
     ``y = clip((clip(x, +-clip_raw) - mean) / max(sqrt(var + eps), std_min), +-clip_norm)``, per feature of
-    the concatenated (observation, goal) vector. Statistics change only through :meth:`update`, which the
-    training loop calls on states collected while acting, never on replayed or relabeled batches.
+    the concatenated (observation, goal) vector. Statistics change only through :meth:`update`, called on
+    states collected while acting (:class:`NormalizerUpdate` in the exploration policy), never on replayed
+    or relabeled batches. With ``prior_count`` the statistics start from a prior of mean 0 and variance 1
+    weighing that many samples, as the reference's running statistics do (count 1e-4): a feature the env
+    never varies then keeps a variance of about ``prior_count * (1 + mean^2) / n`` instead of 0.
 
     The statistics (``count``, ``mean``, ``m2``: a float64 :class:`~torchrl_mega.stats.RunningMeanStd`, exact
     over every update) are deliberately *not* parameters or buffers of this module: TorchRL loss modules copy
@@ -28,12 +35,14 @@ class ObsGoalNormalizer(nn.Module):
         clip_raw: clip applied to raw inputs. Defaults to 200.
         clip_norm: clip applied after z-scoring. Defaults to 5.
         eps: added to the variance. Defaults to 1e-8 (the paper's reference code).
-        std_min: a floor on the standard deviation. Defaults to 0 (none). Why one is wanted: a goal
-            coordinate the env never varies (FetchPush's and FetchStack2's goal heights) has variance 0, so
-            with ``eps`` alone the std is 1e-4 and an achieved goal 0.2 mm off that height (a resting or
-            nudged block) is z-scored to -2: every relabeled goal is then told apart from every real one by
-            that input alone, and HER stops generalising. Plappert et al.'s normaliser floors the std at 0.01
-            (``train.py``'s default, ``agent.norm_std_min``).
+        std_min: a floor on the standard deviation. Defaults to 0 (none, as the paper's reference code).
+            Why one may be wanted: a goal coordinate the env never varies (FetchPush's and FetchStack2's goal
+            heights) has variance 0, so with ``eps`` alone the std is 1e-4 and an achieved goal 0.2 mm off
+            that height (a resting or nudged block) is z-scored to -2: every relabeled goal is then told
+            apart from every real one by that input alone, and HER stops generalising. Plappert et al.'s
+            normaliser floors the std at 0.01 (``agent.norm_std_min=0.01``).
+        prior_count: weight of the (mean 0, variance 1) prior the statistics start from. Defaults to 0
+            (exact statistics of the inputs); the reference uses 1e-4 (``agent.norm_prior_count``).
 
     Example:
         >>> norm = ObsGoalNormalizer(3)
@@ -50,6 +59,7 @@ class ObsGoalNormalizer(nn.Module):
         clip_norm: float = 5.0,
         eps: float = 1e-8,
         std_min: float = 0.0,
+        prior_count: float = 0.0,
     ) -> None:
         super().__init__()
         self.size = size
@@ -57,6 +67,7 @@ class ObsGoalNormalizer(nn.Module):
         self.clip_norm = clip_norm
         self.eps = eps
         self.std_min = std_min
+        self.prior_count = float(prior_count)
         # Held outside the module tree (object.__setattr__ skips nn.Module's registration), so that its
         # buffers are neither this module's buffers nor in its state_dict: see the class docstring. Only its
         # count, mean and m2 are used; the std is this class's own (eps on the variance, std_min).
@@ -82,8 +93,14 @@ class ObsGoalNormalizer(nn.Module):
         # float32 copies for forward; before any update the variance is taken as 1. torch.where rather
         # than a Python test of the count, so that an update on CUDA does not synchronise.
         stats = self._stats
-        var = torch.where(stats.count > 0, stats.var, torch.ones_like(stats.m2))
-        self._mean32 = stats.mean.float()
+        if self.prior_count > 0:  # the data merged with a prior of mean 0, variance 1, weight prior_count
+            n, c = stats.count.to(stats.m2.dtype), self.prior_count
+            mean = stats.mean * (n / (n + c))
+            var = (stats.m2 + c + stats.mean.square() * (c * n / (n + c))) / (n + c)
+        else:
+            mean = stats.mean
+            var = torch.where(stats.count > 0, stats.var, torch.ones_like(stats.m2))
+        self._mean32 = mean.float()
         std = (var + self.eps).sqrt().clamp_min(self.std_min)
         self._inv_std32 = std.reciprocal().float()
 
@@ -125,5 +142,45 @@ class ObsGoalNormalizer(nn.Module):
     def extra_repr(self) -> str:
         return (
             f"size={self.size}, clip_raw={self.clip_raw}, clip_norm={self.clip_norm}, "
-            f"std_min={self.std_min}, count={int(self.count)}"
+            f"std_min={self.std_min}, prior_count={self.prior_count}, count={int(self.count)}"
         )
+
+
+class NormalizerUpdate(TensorDictModuleBase):
+    """Feeds the states a policy acts on to an :class:`ObsGoalNormalizer`, before the actor reads them.
+
+    The first module of the exploration policy (:meth:`~torchrl_mega.agent.GoalConditionedAgent.
+    exploration_policy`): as the reference, the statistics are updated with each state collected while
+    acting in training, and that state is then normalised with statistics that include it. It updates only
+    under ``ExplorationType.RANDOM``, the mode TorchRL's collectors act in (not, say, when a collector calls
+    the policy once at construction to learn its outputs), and writes nothing; greedy evaluation and the
+    selectors' Q-values use the actor alone and never update.
+
+    Args:
+        normalizer: the normaliser shared by the actor and the critic.
+        in_keys: the entries concatenated in the normaliser's order, e.g. ``["observation",
+            "desired_goal"]`` (the actor's ``in_keys``).
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> norm = ObsGoalNormalizer(3)
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> update = NormalizerUpdate(norm, ["observation", "desired_goal"])
+        >>> with set_exploration_type(ExplorationType.RANDOM):
+        ...     td = TensorDict({"observation": torch.ones(4, 2), "desired_goal": torch.zeros(4, 1)}, [4])
+        ...     td = update(td)
+        >>> int(norm.count), norm.mean.tolist()
+        (4, [1.0, 1.0, 0.0])
+    """
+
+    def __init__(self, normalizer: ObsGoalNormalizer, in_keys: Sequence[NestedKey]) -> None:
+        super().__init__()
+        self.__dict__["normalizer"] = normalizer  # referenced, not owned: it is saved with the networks
+        self.in_keys = list(in_keys)
+        self.out_keys: list[NestedKey] = []
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if exploration_type() is ExplorationType.RANDOM:
+            self.__dict__["normalizer"].update(torch.cat([tensordict.get(k) for k in self.in_keys], -1))
+        return tensordict

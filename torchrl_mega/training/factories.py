@@ -21,6 +21,8 @@ from torchrl_mega.agent import (
     ObsGoalNormalizer,
     make_actor_critic,
 )
+from torchrl_mega.agent.agent import UPDATE_ORDERS
+from torchrl_mega.agent.loss import TD3_CONVENTIONS
 from torchrl_mega.config import check_config
 from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
 from torchrl_mega.replay import MEPSampler, RFAABRatios, RFAABSampler, RFAABWriter
@@ -153,6 +155,7 @@ def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
             spec["observation"].shape[-1] + spec["desired_goal"].shape[-1],
             eps=a.norm_eps,
             std_min=a.norm_std_min,
+            prior_count=a.norm_prior_count,
         ),
     )
     actor, critic = actor.to(cfg.device), critic.to(cfg.device)
@@ -165,7 +168,14 @@ def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
     if a.name == "ddpg":
         loss = GoalDDPGLoss(actor, critic, **common)
     elif a.name == "td3":
-        loss = GoalTD3Loss(actor, critic, policy_noise=a.policy_noise, noise_clip=a.noise_clip, **common)
+        loss = GoalTD3Loss(
+            actor,
+            critic,
+            policy_noise=a.policy_noise,
+            noise_clip=a.noise_clip,
+            convention=a.convention,
+            **common,
+        )
     else:
         raise ConfigError(f"unknown agent {a.name!r}: use agent=ddpg or agent=td3")
     return GoalConditionedAgent(
@@ -181,6 +191,7 @@ def make_agent(cfg: DictConfig, env: EnvBase) -> GoalConditionedAgent:
         fused=a.fused_adam,
         compile=a.compile,
         compile_mode=a.compile_mode,
+        update_order=a.update_order,
     ).to(cfg.device)
 
 
@@ -237,6 +248,7 @@ _NUMBERS: dict[str, tuple[bool, str, Callable[[float], bool]]] = {
     "agent.noise_clip": (False, ">= 0", lambda v: 0 <= v < math.inf),
     "agent.norm_eps": (False, ">= 0", lambda v: 0 <= v < math.inf),
     "agent.norm_std_min": (False, ">= 0", lambda v: 0 <= v < math.inf),
+    "agent.norm_prior_count": (False, ">= 0", lambda v: 0 <= v < math.inf),
 }
 _NULLABLE = ("torch_threads", "train.buffer_size", "agent.grad_clip")
 # what train.py can return to a sweeper (its run summary's keys)
@@ -274,6 +286,11 @@ def validate_config(cfg: DictConfig) -> None:
     objective = cfg.train.objective
     if objective not in OBJECTIVES:
         raise ConfigError(f"train.objective={objective!r}: choose one of {', '.join(OBJECTIVES)}")
+    choices = {"agent.update_order": UPDATE_ORDERS, "agent.convention": TD3_CONVENTIONS}
+    for name, allowed in choices.items():
+        value = OmegaConf.select(cfg, name, default=None)
+        if value is not None and value not in allowed:
+            raise ConfigError(f"{name}={value!r}: choose one of {', '.join(allowed)}")
     train, episodes = cfg.train, cfg.train.num_envs * cfg.env.max_episode_steps
     if train.total_steps < episodes:
         raise ConfigError(
