@@ -146,6 +146,8 @@ class RNDConfig(DensityConfig):
     out_features: int = 128  # embedding size (not given by the paper)
     lr: float = 0.1
     weight_decay: float = 1e-5
+    activation: str = "gelu"  # or relu (the reference's code; density=rnd_reference)
+    normalize: bool = True  # z-score the goals with running statistics (the reference: raw goals)
 
 
 DENSITY_SCHEMAS: dict[str, type] = {"kde": KDEConfig, "flow": FlowConfig, "rnd": RNDConfig}

@@ -81,3 +81,43 @@ def test_tensordict_and_dtypes():
     assert rnd.log_prob(torch.randn(3, 2, dtype=torch.float64)).dtype == torch.float64
     entropy = rnd.entropy(torch.randn(100, 2, dtype=torch.float64))
     assert entropy.ndim == 0 and float(entropy) >= 0  # the mean prediction error
+
+
+def test_the_reference_codes_variant_is_an_option():
+    # the reference's RND: one hidden layer of 256 ReLU units, 256 outputs, raw goals (not z-scored)
+    from torchrl_mega.selection import make_density
+
+    rnd = make_density(
+        {
+            "name": "rnd",
+            "hidden_features": [256],
+            "out_features": 256,
+            "activation": "relu",
+            "normalize": False,
+        },
+        goal_dim=2,
+    )
+    for net in (rnd.target, rnd.predictor):
+        assert [type(m).__name__ for m in net] == ["Linear", "ReLU", "Linear"]
+        assert net[0].out_features == 256 and net[-1].out_features == 256
+    assert not rnd.normalize
+    rnd.fit(torch.randn(256, 2))
+    x = torch.randn(8, 2) * 5 + 3
+    with torch.no_grad():
+        expected = -(rnd.predictor(x) - rnd.target(x)).square().mean(-1)  # on the raw goals
+    torch.testing.assert_close(rnd.log_prob(x), expected)
+    reference = RNDDensity.reference(2)
+    assert [type(m).__name__ for m in reference.target] == ["Linear", "ReLU", "Linear"]
+    with pytest.raises(ValueError, match="activation"):
+        RNDDensity(2, activation="tanh")
+
+
+def test_density_rnd_reference_composes_the_reference_variant():
+    from torchrl_mega.selection import make_density
+    from torchrl_mega.training import compose_config
+
+    cfg = compose_config("env=pointmaze", "selector=mega", "density=rnd_reference")
+    rnd = make_density(cfg.density, goal_dim=2)
+    assert isinstance(rnd, RNDDensity) and not rnd.normalize
+    assert [type(m).__name__ for m in rnd.target] == ["Linear", "ReLU", "Linear"]
+    assert int(cfg.density.fit_samples) == 256

@@ -83,11 +83,11 @@ def test_rank_matches_scipy(method):
 def test_defaults_are_the_references():
     sampler = MEPSampler(50)
     assert sampler.fit_every == 5_000 and sampler.fit_trajectories is None
-    assert sampler.n_components == 3 and sampler.weight_concentration_prior_type == "dirichlet_process"
+    assert sampler.n_components == 3 and sampler.weight_concentration_prior_type == "dirichlet_distribution"
     assert sampler.rank_method == "dense" and sampler.temperature == 1.0
 
 
-def test_the_mixture_is_sklearns_dirichlet_process_mixture_on_the_next_achieved_goals():
+def test_the_mixture_is_sklearns_dirichlet_distribution_mixture_on_the_next_achieved_goals():
     g = torch.Generator().manual_seed(0)
     trajectories = typical(29, g) + [torch.linspace(0, 5, T + 1).unsqueeze(-1).expand(T + 1, 2).clone()]
     rb = filled(trajectories)
@@ -101,12 +101,15 @@ def test_the_mixture_is_sklearns_dirichlet_process_mixture_on_the_next_achieved_
     assert features.shape == (30, T * 2) and torch.allclose(features, by_hand, atol=1e-6)
     model = sampler.model
     assert isinstance(model, BayesianGaussianMixture) and model.n_components == 3
-    assert model.weight_concentration_prior_type == "dirichlet_process" and model.means_.shape == (3, T * 2)
+    assert model.weight_concentration_prior_type == "dirichlet_distribution" and model.means_.shape == (
+        3,
+        T * 2,
+    )
     # The same estimator fitted on all 30 trajectories (its random state is drawn from torch's generator).
     torch.manual_seed(5)
     seed = int(torch.randint(2**31 - 1, ()))
     reference = BayesianGaussianMixture(
-        n_components=3, weight_concentration_prior_type="dirichlet_process", random_state=seed
+        n_components=3, weight_concentration_prior_type="dirichlet_distribution", random_state=seed
     ).fit(features.numpy())
     nll = -reference.score_samples(by_hand.numpy())
     np.testing.assert_allclose(-model.score_samples(by_hand.numpy()), nll, rtol=1e-10)

@@ -3,7 +3,9 @@
 RND (Burda et al., 2019) trains a predictor to match a fixed, randomly initialised target network; the
 prediction error is small on familiar inputs and large on novel ones. The paper's variant: target and
 predictor are 2-layer MLPs of 256 GELU units, the predictor trained online with SGD (lr 0.1, weight decay
-1e-5) on a batch of 256 buffer samples every optimisation step. It is not a density: it only ranks goals.
+1e-5) on a batch of 256 buffer samples every optimisation step. The reference's code differs: one hidden
+layer of 256 ReLU units, 256 outputs, raw (not z-scored) goals (``RNDDensity.reference(dim)``,
+``density=rnd_reference``). It is not a density: it only ranks goals.
 """
 
 from __future__ import annotations
@@ -19,11 +21,16 @@ from torchrl_mega.density.base import OnlineDensityModel
 __all__ = ["RNDDensity"]
 
 
-def _mlp(in_features: int, hidden_features: Sequence[int], out_features: int) -> nn.Sequential:
+ACTIVATIONS: dict[str, type[nn.Module]] = {"gelu": nn.GELU, "relu": nn.ReLU}
+
+
+def _mlp(
+    in_features: int, hidden_features: Sequence[int], out_features: int, activation: type[nn.Module]
+) -> nn.Sequential:
     layers: list[nn.Module] = []
     sizes = [in_features, *hidden_features]
     for before, after in zip(sizes[:-1], sizes[1:], strict=True):
-        layers += [nn.Linear(before, after), nn.GELU()]
+        layers += [nn.Linear(before, after), activation()]
     layers.append(nn.Linear(sizes[-1], out_features))
     return nn.Sequential(*layers)
 
@@ -46,7 +53,8 @@ class RNDDensity(OnlineDensityModel):
         out_features: size of the embedding to predict. The paper does not give it; 128 by default.
         lr: SGD learning rate (paper: 0.1).
         weight_decay: SGD weight decay (paper: 1e-5).
-        normalize: z-score inputs with running statistics.
+        activation: ``"gelu"`` (the paper) or ``"relu"`` (the reference's code), or an ``nn.Module`` class.
+        normalize: z-score inputs with running statistics (the reference's code: ``False``).
         eps: added to the running standard deviation.
         in_keys: the entry read by :meth:`forward`, default ``["achieved_goal"]``.
         out_keys: the entry written by :meth:`forward`, default ``["log_density"]``.
@@ -57,6 +65,12 @@ class RNDDensity(OnlineDensityModel):
         >>> metrics = rnd.fit(torch.randn(256, 2))
         >>> rnd.log_prob(torch.zeros(3, 2)).shape
         torch.Size([3])
+        >>> RNDDensity.reference(2).target  # the reference code's variant
+        Sequential(
+          (0): Linear(in_features=2, out_features=256, bias=True)
+          (1): ReLU()
+          (2): Linear(in_features=256, out_features=256, bias=True)
+        )
     """
 
     def __init__(
@@ -66,15 +80,26 @@ class RNDDensity(OnlineDensityModel):
         out_features: int = 128,
         lr: float = 0.1,
         weight_decay: float = 1e-5,
+        activation: str | type[nn.Module] = "gelu",
         normalize: bool = True,
         eps: float = 1e-4,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
     ) -> None:
         super().__init__(dim, normalize=normalize, eps=eps, in_keys=in_keys, out_keys=out_keys)
-        self.target = _mlp(self.dim, hidden_features, out_features).requires_grad_(False)
-        self.predictor = _mlp(self.dim, hidden_features, out_features)
+        if isinstance(activation, str):
+            if activation not in ACTIVATIONS:
+                raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+            activation = ACTIVATIONS[activation]
+        self.target = _mlp(self.dim, hidden_features, out_features, activation).requires_grad_(False)
+        self.predictor = _mlp(self.dim, hidden_features, out_features, activation)
         self.optimizer = torch.optim.SGD(self.predictor.parameters(), lr=lr, weight_decay=weight_decay)
+
+    @classmethod
+    def reference(cls, dim: int, **kwargs) -> RNDDensity:
+        """The reference code's RND: one hidden layer of 256 ReLU units, 256 outputs, raw goals."""
+        options = {"hidden_features": (256,), "out_features": 256, "activation": "relu", "normalize": False}
+        return cls(dim, **{**options, **kwargs})
 
     def _error(self, z: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():

@@ -6,8 +6,9 @@ goals and replays the less likely trajectories more often. The reference, which 
 
 - each trajectory is the concatenation of the achieved goals of its ``T`` next states, ``T x G`` features
   (the start state's achieved goal is not part of it);
-- the mixture is scikit-learn's ``BayesianGaussianMixture`` with 3 components and a Dirichlet-process
-  weight prior, refitted on the stored trajectories once per 5,000 environment steps;
+- the mixture is scikit-learn's ``BayesianGaussianMixture`` with 3 components and a finite Dirichlet
+  weight prior (``"dirichlet_distribution"``), refitted on the stored trajectories once per 5,000
+  environment steps;
 - with ``nll`` the mixture's negative log-likelihood and ``c = min nll`` at the last fit, a trajectory's
   surprise is ``q = max(nll - c, 0) / sum(nll - c)`` (Eq. 31; trajectories stored after the fit are scored
   with that fit's ``c`` and sum);
@@ -138,7 +139,9 @@ class MEPSampler(PrioritizedSampler):
         achieved_goal_key: features: ``("next", achieved_goal_key)``. Defaults to the layout's
             ``achieved_goal``.
         n_components: mixture components. Defaults to 3.
-        weight_concentration_prior_type: the mixture's weight prior. Defaults to ``"dirichlet_process"``.
+        weight_concentration_prior_type: the mixture's weight prior. Defaults to
+            ``"dirichlet_distribution"`` (a finite Dirichlet prior on the weights, as the reference);
+            ``"dirichlet_process"`` is scikit-learn's default.
         fit_every: environment steps between refits. Defaults to 5,000.
         fit_trajectories: trajectories per fit (``None``: all stored, as the reference). Defaults to ``None``.
         min_trajectories: stored trajectories needed for a fit (at least ``n_components``). Defaults to 3.
@@ -182,7 +185,7 @@ class MEPSampler(PrioritizedSampler):
         keys: GoalKeys | None = None,
         achieved_goal_key: NestedKey | None = None,
         n_components: int = 3,
-        weight_concentration_prior_type: str = "dirichlet_process",
+        weight_concentration_prior_type: str = "dirichlet_distribution",
         fit_every: int = 5_000,
         fit_trajectories: int | None = None,
         min_trajectories: int = 3,

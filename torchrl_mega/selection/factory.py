@@ -59,6 +59,8 @@ DENSITIES: dict[str, Callable[[Any, int], DensityModel]] = {
         out_features=cfg.out_features,
         lr=cfg.lr,
         weight_decay=cfg.weight_decay,
+        activation=cfg.activation,
+        normalize=cfg.normalize,
     ),
 }
 
