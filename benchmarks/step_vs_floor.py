@@ -2,22 +2,25 @@
 
     python benchmarks/step_vs_floor.py [--device cpu|cuda] [--steps 15000] [--threads 1] \
         [--setting issue|paper_pointmaze|paper_fetch_stack2] [--cpu-preset] [--before OLD_CHECKOUT] \
-        [--rounds 3] [--compile]
+        [--rounds 3] [--compile] [--orders]
 
 In one process, at one setting (default ``issue``: PointMaze, MEGA with KDE refits every optimisation step,
 2 x 256 networks, batch 512, 1 env, one optimisation step per env step):
 
 - (a) the floor: a bare eager PyTorch DDPG update of the same networks (LayerNorm/GELU MLPs, the
-  clip-normalise-clip input, clipped targets, action l2, one backward for both losses with the critic frozen
-  in the actor's, gradient value clipping, fused Adam where the device has it, Polyak every 40 steps), no
-  TorchRL and no tensordict in it;
+  clip-normalise-clip input, the raw action into the critic, clipped targets, action l2, the reference's
+  order: critic backward and step, then the actor's loss against the updated critic with the critic frozen,
+  gradient value clipping, fused Adam where the device has it, Polyak every 40 steps), no TorchRL and no
+  tensordict in it;
 - (b) ``GoalConditionedAgent.update`` alone on a batch of the same size;
 - (c) ``train.py``'s milliseconds per env step at the same settings (``benchmarks/step_breakdown.py``'s
   measurement: the buffer is filled to 2,500 transitions, then ``--steps`` env steps are timed), with each
   phase's share of the step;
 
-and prints the ratios ``c / a`` and ``b / a``. ``--cpu-preset`` adds the breakdown of ``cpu_pointmaze``
-(128 x 2, batch 256, 4 envs, optimise every 2) and the share of everything but the optimisation step.
+and prints the ratios ``c / a`` and ``b / a``. ``--orders`` adds (a), (b) and (c) in the joint order
+(``agent.update_order=joint``: both losses first, one backward), measured in the same run.
+``--cpu-preset`` adds the breakdown of ``cpu_pointmaze`` (128 x 2, batch 256, 4 envs, optimise every 2)
+and the share of everything but the optimisation step.
 ``--compile`` adds (b) and (c) with ``agent.compile=true`` (``torch.compile`` of the losses; the compilation
 falls in (c)'s dropped first interval). ``--rounds N`` measures each train.py run N times, alternating
 between the checkouts, and reports medians: on a shared machine one run's speed drifts by 10-20% from the
@@ -89,8 +92,18 @@ class BareDDPG:
     """The floor: the paper's DDPG update written directly in PyTorch, for speed."""
 
     def __init__(
-        self, obs: int, goal: int, act: int, max_action: float, hidden, gamma: float, device
+        self,
+        obs: int,
+        goal: int,
+        act: int,
+        max_action: float,
+        hidden,
+        gamma: float,
+        device,
+        sequential: bool = True,
     ) -> None:
+        self.sequential = sequential
+
         def mlp(i: int, o: int) -> nn.Sequential:
             layers: list[nn.Module] = []
             for h in hidden:
@@ -118,28 +131,40 @@ class BareDDPG:
         return self.max_action * torch.tanh(net(self._x(o, g)))
 
     def _q(self, net, o, g, a):
-        return net(torch.cat([self._x(o, g), a / self.max_action], -1))
+        return net(torch.cat([self._x(o, g), a], -1))
+
+    def _actor_loss(self, o, g) -> torch.Tensor:
+        action = self._pi(self.actor, o, g)
+        for p in self.critic_params:  # the actor's loss sends no gradient into the critic
+            p.requires_grad_(False)
+        loss = -self._q(self.critic, o, g, action).mean() + 0.1 * (action / self.max_action).pow(2).mean()
+        for p in self.critic_params:
+            p.requires_grad_(True)
+        return loss
+
+    @staticmethod
+    def _clip(params) -> None:
+        grads = [p.grad for p in params]
+        torch._foreach_clamp_min_(grads, -5.0)
+        torch._foreach_clamp_max_(grads, 5.0)
 
     def update(self, o, g, a, r, o2, g2, terminated) -> torch.Tensor:
         with torch.no_grad():
             next_q = self._q(self.target_critic, o2, g2, self._pi(self.target_actor, o2, g2))
             target = (r + self.gamma * (~terminated) * next_q).clamp(-1.0 / (1.0 - self.gamma), 0.0)
         critic_loss = (self._q(self.critic, o, g, a) - target).pow(2).mean()
-        action = self._pi(self.actor, o, g)
-        for p in self.critic_params:  # the actor's loss sends no gradient into the critic
-            p.requires_grad_(False)
-        actor_loss = (
-            -self._q(self.critic, o, g, action).mean() + 0.1 * (action / self.max_action).pow(2).mean()
-        )
-        for p in self.critic_params:
-            p.requires_grad_(True)
         self.actor_optim.zero_grad(set_to_none=True)
         self.critic_optim.zero_grad(set_to_none=True)
-        (critic_loss + actor_loss).backward()
-        grads = [p.grad for p in (*self.critic_params, *self.actor_params)]
-        torch._foreach_clamp_min_(grads, -5.0)
-        torch._foreach_clamp_max_(grads, 5.0)
-        self.critic_optim.step()
+        if self.sequential:  # the critic's step, then the actor against the updated critic
+            critic_loss.backward()
+            self._clip(self.critic_params)
+            self.critic_optim.step()
+            self._actor_loss(o, g).backward()
+            self._clip(self.actor_params)
+        else:  # both losses, one backward
+            (critic_loss + self._actor_loss(o, g)).backward()
+            self._clip((*self.critic_params, *self.actor_params))
+            self.critic_optim.step()
         self.actor_optim.step()
         self.steps += 1
         if self.steps % 40 == 0:
@@ -167,9 +192,10 @@ def median_ms(fn: Callable[[], object], repeats: int, device: str, warmup: int =
 
 
 def measure_updates(
-    setting: str, device: str, repeats: int, compiled: bool = False
+    setting: str, device: str, repeats: int, compiled: bool = False, order: str = "sequential"
 ) -> tuple[float, float, float | None]:
-    """``(floor ms, our update ms, our compiled update ms or None)`` on the same random batch."""
+    """``(floor ms, our update ms, our compiled update ms or None)`` on the same random batch, in the given
+    update order (``"sequential"``, the reference's, or ``"joint"``)."""
     _, obs, goal, act, max_action, hidden, batch, gamma = SETTINGS[setting]
 
     def t(*shape):
@@ -178,13 +204,13 @@ def measure_updates(
     o, g, a, o2, g2 = t(batch, obs), t(batch, goal), t(batch, act).clamp(-1, 1), t(batch, obs), t(batch, goal)
     r = -torch.ones(batch, 1, device=device)
     done = torch.zeros(batch, 1, dtype=torch.bool, device=device)
-    bare = BareDDPG(obs, goal, act, max_action, hidden, gamma, device)
+    bare = BareDDPG(obs, goal, act, max_action, hidden, gamma, device, sequential=order == "sequential")
     floor = median_ms(lambda: bare.update(o, g, a, r, o2, g2, done), repeats, device)
 
     def make_agent(**kwargs) -> GoalConditionedAgent:
         actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
         loss = GoalDDPGLoss(actor, critic, gamma=gamma, max_action=max_action)
-        return GoalConditionedAgent(actor, critic, normalizer, loss, **kwargs).to(device)
+        return GoalConditionedAgent(actor, critic, normalizer, loss, update_order=order, **kwargs).to(device)
 
     agent = make_agent()
     # a fresh batch per call, as replay gives (the loss writes its TD errors into the batch, which would make
@@ -218,6 +244,11 @@ def medians(runs: list[dict[str, float]]) -> dict[str, float]:
     return {key: statistics.median(run[key] for run in runs) for key in runs[0]}
 
 
+def extra_overrides(name: str) -> list[str]:
+    """The train.py overrides a measured variant's name stands for."""
+    return [f"agent.{setting}" for setting in ("compile=true", "update_order=joint") if setting in name]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--setting", choices=sorted(SETTINGS), default="issue")
@@ -234,6 +265,9 @@ def main() -> None:
         "--rounds", type=int, default=1, help="train.py runs per checkout, alternated; medians reported"
     )
     parser.add_argument(
+        "--orders", action="store_true", help="also measure (a), (b), (c) with agent.update_order=joint"
+    )
+    parser.add_argument(
         "--before",
         type=Path,
         default=None,
@@ -244,11 +278,14 @@ def main() -> None:
         sys.exit("error: no CUDA device is visible: run this on a GPU machine (or pass --device cpu)")
     torch.set_num_threads(args.threads)
     floor, ours, fast = measure_updates(args.setting, args.device, args.repeats, args.compile)
+    joint = measure_updates(args.setting, args.device, args.repeats, order="joint") if args.orders else None
     overrides = SETTINGS[args.setting][0]
     preset = overrides[0].split("=", 1)[1]
     roots: dict[str, Path | None] = {"now": None}
     if args.compile:
         roots["now, agent.compile=true"] = None
+    if args.orders:
+        roots["now, agent.update_order=joint"] = None
     if args.before:
         roots["before"] = args.before.resolve()
     runs: dict[str, list[dict[str, float]]] = {name: [] for name in roots}
@@ -261,7 +298,7 @@ def main() -> None:
                     args.steps,
                     device=args.device,
                     threads=args.threads,
-                    overrides=overrides[1:] + (["agent.compile=true"] if "compile" in name else []),
+                    overrides=overrides[1:] + extra_overrides(name),
                     interval=max(500, args.steps // 10),
                     timeout=args.timeout,
                     root=root,
@@ -273,7 +310,7 @@ def main() -> None:
                         "cpu_pointmaze",
                         args.steps,
                         threads=args.threads,
-                        overrides=["agent.compile=true"] if "compile" in name else None,
+                        overrides=extra_overrides(name) or None,
                         timeout=args.timeout,
                         root=root,
                     )
@@ -294,6 +331,9 @@ def main() -> None:
     print(f"| (b) GoalConditionedAgent.update | {ours:.2f} | {ours / floor:.2f} |")
     if fast is not None:
         print(f"| (b) GoalConditionedAgent.update, compile=True | {fast:.2f} | {fast / floor:.2f} |")
+    if joint is not None:
+        print(f"| (a) floor, joint order | {joint[0]:.2f} | {joint[0] / floor:.2f} |")
+        print(f"| (b) GoalConditionedAgent.update, joint order | {joint[1]:.2f} | {joint[1] / floor:.2f} |")
     for name, step in steps.items():
         label = "(c) train.py per env step" + (
             f", before ({args.before})" if name == "before" else "" if name == "now" else f", {name}"

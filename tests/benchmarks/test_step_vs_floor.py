@@ -1,5 +1,6 @@
 """benchmarks/step_vs_floor.py: the floor computes what our agent does, so ratios compare like for like."""
 
+import pytest
 import torch
 
 from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, make_actor_critic
@@ -7,15 +8,15 @@ from torchrl_mega.agent import GoalConditionedAgent, GoalDDPGLoss, make_actor_cr
 from .test_toy_entropy_gain import load_script
 
 
-def test_the_floor_is_the_same_update_as_ours():
+@pytest.mark.parametrize("order", ["sequential", "joint"])
+def test_the_floor_is_the_same_update_as_ours(order):
     module = load_script("step_vs_floor")
     torch.manual_seed(0)
     obs, goal, act, max_action, hidden, batch = 3, 2, 2, 0.95, (16, 16), 64
     actor, critic, normalizer = make_actor_critic(obs, goal, act, max_action, hidden=hidden)
-    agent = GoalConditionedAgent(
-        actor, critic, normalizer, GoalDDPGLoss(actor, critic, max_action=max_action)
-    )
-    bare = module.BareDDPG(obs, goal, act, max_action, hidden, 0.98, "cpu")
+    loss = GoalDDPGLoss(actor, critic, max_action=max_action)
+    agent = GoalConditionedAgent(actor, critic, normalizer, loss, update_order=order)
+    bare = module.BareDDPG(obs, goal, act, max_action, hidden, 0.98, "cpu", sequential=order == "sequential")
     bare.actor.load_state_dict(actor.module.net.state_dict())
     bare.critic.load_state_dict(critic.module.net.state_dict())
     bare.target_actor.load_state_dict(actor.module.net.state_dict())
@@ -39,6 +40,7 @@ def test_the_floor_is_the_same_update_as_ours():
     for name, p in actor.module.net.state_dict().items():
         torch.testing.assert_close(bare.actor.state_dict()[name], p, rtol=1e-4, atol=1e-6)
     assert set(module.SETTINGS) >= {"issue", "paper_pointmaze", "paper_fetch_stack2"}
+    assert module.extra_overrides("now, agent.update_order=joint") == ["agent.update_order=joint"]
 
 
 def test_repeated_runs_are_summarised_by_their_medians():
