@@ -25,7 +25,7 @@ from torchrl_mega.training import compose_config
 
 CONF = Path(__file__).parents[2] / "conf"
 SELECTOR_FILES = ["mega", "omega", "diverse", "achieved", "minq", "goaldisc", "entropy_gain"]
-DENSITY_FILES = ["kde", "flow", "rnd"]
+DENSITY_FILES = ["kde", "flow", "rnd", "rnd_reference"]
 ENV_CFG = {"max_episode_steps": 50, "go_explore": 0.1}
 
 
