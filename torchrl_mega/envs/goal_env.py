@@ -296,3 +296,67 @@ class GoalEnvReward:
 
     def __setstate__(self, state):
         self.__init__(state["env_id"], offset=state["offset"], **state["gym_kwargs"])
+
+
+class MissingEntryError(KeyError):
+    """A component's entry is not in the data (a ``KeyError`` whose message reads as one line)."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+def require_entries(owner: str, present: Any, wanted: dict[str, NestedKey]) -> None:
+    """Raises a one-line :class:`MissingEntryError` (a ``KeyError``) naming the first entry of ``wanted``
+    (``{argument: key}``) missing from ``present`` (keys, or a spec / tensordict to read them off), the
+    entries there are, and the argument that names it.
+
+    Example:
+        >>> require_entries("MyModule", ["obs", "goal"], {"goal_key": "goal"})
+        >>> require_entries("MyModule", ["obs"], {"goal_key": "goal"})
+        Traceback (most recent call last):
+        ...
+        torchrl_mega.envs.goal_env.MissingEntryError: MyModule: no entry 'goal' among ['obs']: pass ...
+    """
+    keys = present.keys(True, True) if hasattr(present, "keys") else present
+    keys = {unravel_key(k) for k in keys}
+    for argument, key in wanted.items():
+        if unravel_key(key) not in keys:
+            names = sorted(str(k) for k in keys)
+            raise MissingEntryError(
+                f"{owner}: no entry {key!r} among {names}: pass {argument}=... or keys=GoalKeys(...)"
+            )
+
+
+def check_sparse_reward(
+    reward_fn: Any, achieved: torch.Tensor, goal: torch.Tensor, reward: torch.Tensor, success_reward: float
+) -> None:
+    """Raises a one-line ``ValueError`` unless ``reward_fn`` follows the sparse convention the components
+    read: ``success_reward`` for an achieved goal, ``success_reward - 1`` for a missed one (0 / -1
+    by default).
+
+    Checked on the rewards of a first call (``reward``, for ``achieved`` and ``goal``) and on two probes from
+    its achieved goals: each against itself (achieved) and against a goal 1e3 away (missed). A 0 / 1 reward
+    would otherwise call every step "reached" (and terminal).
+
+    Example:
+        >>> ag = torch.zeros(4, 2)
+        >>> ok = lambda a, g: -((a - g).norm(dim=-1) > 0.1).float()
+        >>> check_sparse_reward(ok, ag, ag + 1, ok(ag, ag + 1), 0.0)
+        >>> zero_one = lambda a, g: ((a - g).norm(dim=-1) <= 0.1).float()
+        >>> check_sparse_reward(zero_one, ag, ag + 1, zero_one(ag, ag + 1), 0.0)
+        Traceback (most recent call last):
+        ...
+        ValueError: reward_fn gives 1.0 for an achieved goal and 0.0 for a missed one, not 0.0 and -1.0 ...
+    """
+    ag = achieved.detach().reshape(-1, achieved.shape[-1])[:8]
+    achieved_reward = torch.as_tensor(reward_fn(ag, ag)).detach().float().flatten()
+    missed_reward = torch.as_tensor(reward_fn(ag, ag + 1e3)).detach().float().flatten()
+    values = torch.as_tensor(reward).detach().float().flatten().unique().tolist()
+    success, failure = float(success_reward), float(success_reward) - 1.0
+    got = (float(achieved_reward.min()), float(missed_reward.max()))
+    if got != (success, failure) or not set(values) <= {success, failure}:
+        raise ValueError(
+            f"reward_fn gives {got[0]} for an achieved goal and {got[1]} for a missed one, not {success} and "
+            f"{failure} (its values: {values[:4]}): use GoalEnvReward(env_id), shift a 0 / 1 reward by -1 "
+            "(lambda ag, g: r(ag, g) - 1), or set success_reward"
+        )

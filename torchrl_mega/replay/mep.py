@@ -123,9 +123,16 @@ class MEPSampler(PrioritizedSampler):
     ``torch.manual_seed`` makes fits repeatable; the draws are the ``PrioritizedSampler``'s (NumPy's global
     generator unless the buffer has one).
 
+    TD-error priorities combine with MEP's by product: ``rb.update_priority(index, p)`` or TorchRL's
+    ``rb.update_tensordict_priority(batch)`` (any float dtype) sets a factor ``w`` on the slots ``index``, and
+    slot ``j`` of trajectory ``i`` is drawn with probability proportional to ``(p_i / L_i) * w_j`` (no
+    exponent is applied to ``w``: pass ``td_error ** alpha`` for a PER-style ``alpha``). Factors are 1
+    until set; a newly written slot gets the largest factor set so far (as a ``PrioritizedSampler`` gives new
+    data its largest priority). They survive MEP's refits and rescoring.
+
     Relabeling composes on top: ``RFAABSampler(ratios, reward_fn, sampler=MEPSampler(T))``. The state
-    (:meth:`state_dict`, :meth:`dumps`) is MEP's, not the priority trees, which the next :meth:`sample`
-    rebuilds from it; priorities set with ``update_priority`` are overwritten then.
+    (:meth:`state_dict`, :meth:`dumps`) is MEP's and the TD-error factors, not the priority trees, which the
+    next :meth:`sample` rebuilds from it.
 
     Args:
         episode_length: ``T``, the length of full episodes (``T x G`` features). ``None``: the longest stored
@@ -235,6 +242,10 @@ class MEPSampler(PrioritizedSampler):
         self._episode = torch.zeros(0, dtype=torch.long)
         self._priority: torch.Tensor | None = None
         self._q: torch.Tensor | None = None
+        # Per slot: MEP's priority at the last refresh, and the TD-error factor (None until one is set).
+        self._slot_priority: torch.Tensor | None = None
+        self._td_factor: torch.Tensor | None = None
+        self._td_max = 1.0
         # The trees lag the storage after a write or a load; a due fit waits for more trajectories.
         self._stale = True
         self._too_few_to_fit = False
@@ -272,6 +283,38 @@ class MEPSampler(PrioritizedSampler):
     def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
         # Written slots get their priority at the next sample, with every other slot's (the ranks move).
         self._stale = True
+        if self._td_factor is not None:
+            index = torch.as_tensor(index, dtype=torch.long).reshape(-1)
+            self._td_factor[index[index >= 0].to(self._td_factor.device)] = self._td_max
+
+    def update_priority(
+        self,
+        index: int | torch.Tensor,
+        priority: float | torch.Tensor,
+        *,
+        storage: Storage | None = None,
+    ) -> None:
+        """Sets the TD-error factor of the slots ``index`` (``-1`` entries are skipped); the sampling
+        probability of a slot is MEP's priority times its factor (see the class notes)."""
+        self._maybe_init_from_storage(storage)
+        index = torch.as_tensor(index, dtype=torch.long).reshape(-1)
+        priority = torch.as_tensor(priority).detach().to(device=index.device, dtype=torch.float64)
+        priority = priority.expand(index.shape) if priority.numel() == 1 else priority.reshape(index.shape)
+        valid = index >= 0
+        index, priority = index[valid], priority[valid]
+        if index.numel() == 0:
+            return
+        if not bool((torch.isfinite(priority) & (priority >= 0)).all()):
+            raise ValueError("MEPSampler.update_priority: priorities must be finite and non-negative")
+        if self._td_factor is None:
+            self._td_factor = torch.ones(self._max_capacity, dtype=torch.float64)
+        self._td_factor[index.cpu()] = priority.cpu()
+        self._td_max = max(self._td_max, float(priority.max()))
+        slot = self._slot_priority
+        if not self._stale and slot is not None and int(index.max()) < slot.shape[0]:
+            on = index.to(slot.device)
+            combined = slot[on] * self._td_factor[on.cpu()].to(slot.device)
+            super().update_priority(on, combined, storage=storage)
 
     # -- trajectories ----------------------------------------------------------------------------------
     def trajectories(self, storage: TensorStorage) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -391,6 +434,9 @@ class MEPSampler(PrioritizedSampler):
             slot = torch.repeat_interleave(start, length) + step
             slot_priority = torch.zeros(n, dtype=torch.float64, device=start.device)
             slot_priority[slot] = torch.repeat_interleave(per_step, length)
+        self._slot_priority = slot_priority
+        if self._td_factor is not None:
+            slot_priority = slot_priority * self._td_factor[:n].to(slot_priority.device)
         super().update_priority(torch.arange(n, device=start.device), slot_priority, storage=storage)
         self._stale = False
 
@@ -433,6 +479,8 @@ class MEPSampler(PrioritizedSampler):
         self._scored_episode = torch.zeros(0, dtype=torch.long)
         self._scored_q = torch.zeros(0, dtype=torch.float64)
         self._priority = self._q = None
+        self._slot_priority = self._td_factor = None
+        self._td_max = 1.0
         self._stale = True
 
     def state_dict(self) -> dict[str, Any]:
@@ -448,6 +496,8 @@ class MEPSampler(PrioritizedSampler):
             "failed_fits": self.failed_fits,
             "scored_episode": self._scored_episode.cpu(),
             "scored_q": self._scored_q.cpu(),
+            "td_factor": self._td_factor,
+            "td_max": self._td_max,
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
@@ -462,6 +512,9 @@ class MEPSampler(PrioritizedSampler):
         self.failed_fits = int(state_dict["failed_fits"])
         self._scored_episode = state_dict["scored_episode"]
         self._scored_q = state_dict["scored_q"]
+        self._td_factor = state_dict.get("td_factor")  # state from before TD-error factors has none
+        self._td_max = float(state_dict.get("td_max", 1.0))
+        self._slot_priority = None
         self._priority = self._q = None
         self._stale = True
 

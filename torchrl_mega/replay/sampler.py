@@ -10,9 +10,10 @@ from typing import Any
 import torch
 from tensordict import NestedKey
 from tensordict.utils import unravel_key
-from torchrl.data.replay_buffers.samplers import RandomSampler, Sampler
+from torchrl.data.replay_buffers.samplers import PrioritizedSampler, RandomSampler, Sampler
 from torchrl.data.replay_buffers.storages import Storage, TensorStorage
 
+from torchrl_mega.envs.goal_env import MissingEntryError, check_sparse_reward, require_entries
 from torchrl_mega.keys import GoalKeys, resolve
 from torchrl_mega.replay.ratios import GROUPS, RFAABRatios
 from torchrl_mega.replay.writer import STEPS_LEFT_KEY
@@ -43,8 +44,13 @@ class RFAABSampler(Sampler):
 
     Everything the buffer and writers call on a sampler (``extend``, ``add``, ``mark_update``,
     ``update_priority``, ``can_sample``, ``ran_out``, ``_empty``, the RNG, ...) is forwarded to ``sampler``,
-    so ``rb.update_priority(batch["index"], priority)`` reaches a prioritized inner sampler. (TorchRL's
-    ``rb.update_tensordict_priority`` only acts on a buffer whose sampler *is* a ``PrioritizedSampler``.)
+    so ``rb.update_priority(batch["index"], priority)`` reaches a prioritized inner sampler. Around a
+    ``PrioritizedSampler`` (or an :class:`~torchrl_mega.replay.MEPSampler`) the relabeling sampler is itself
+    one for TorchRL (``isinstance(sampler, PrioritizedSampler)``), so TorchRL's idiom
+    ``batch["td_error"] = ...; rb.update_tensordict_priority(batch)`` works as with the bare sampler.
+
+    ``reward_fn`` must give ``success_reward`` (0) for an achieved goal and ``success_reward - 1`` (-1) for a
+    missed one: the first sample checks it (a 0 / 1 reward is a one-line error, not "always terminal").
 
     Args:
         ratios: an :class:`RFAABRatios`, a name such as ``"rfaab_1_4_3_1_1"`` or ``"future_4"``, or five
@@ -114,6 +120,7 @@ class RFAABSampler(Sampler):
         super().__init__()
         if reward_fn is None:
             raise ValueError("RFAABSampler needs a reward_fn(achieved_goal, goal) to recompute rewards")
+        self._checked: tuple[int, bool] | None = None  # (id of the storage checked, reward_fn checked)
         if sampler is not None and not isinstance(sampler, Sampler):
             raise TypeError(f"sampler must be a torchrl Sampler, got {type(sampler).__name__}")
         self.sampler = RandomSampler() if sampler is None else sampler
@@ -137,7 +144,33 @@ class RFAABSampler(Sampler):
         self._probs = torch.tensor(self.ratios.probs())
         self._future_probs = torch.tensor([0.0, 1.0, 0.0, 0.0, 0.0])
 
+    def __new__(cls, *args: Any, sampler: Sampler | None = None, **kwargs: Any) -> RFAABSampler:
+        # Around a prioritized sampler, TorchRL's buffers must see a PrioritizedSampler (their
+        # update_tensordict_priority checks the type): the subclass registered as one.
+        if cls is RFAABSampler and isinstance(sampler, PrioritizedSampler):
+            cls = _PrioritizedRFAABSampler
+        return super().__new__(cls)
+
     # -- sampling ------------------------------------------------------------------------------------------
+    def _check_storage(self, storage: TensorStorage) -> None:
+        """Once per storage: the entries relabeling reads are there (a component built without the
+        pipeline's ``keys=`` would otherwise fail deep inside with a ``NoneType`` error)."""
+        checked = self.__dict__.get("_checked")
+        if checked is not None and checked[0] == id(storage):
+            return
+        stored = storage._storage
+        require_entries(
+            "RFAABSampler",
+            stored,
+            {"goal_key": self.goal_key, "achieved_goal_key": self.next_achieved_key},
+        )
+        if (self.ratios.future > 0 or self.future_only) and STEPS_LEFT_KEY not in stored.keys():
+            raise MissingEntryError(
+                f"RFAABSampler: the buffer stores no {STEPS_LEFT_KEY!r} bookkeeping for future goals: build "
+                "it with writer=RFAABWriter()"
+            )
+        self._checked = (id(storage), bool(checked and checked[1]))
+
     def sample(self, storage: Storage, batch_size: int) -> tuple[Any, dict[str, Any]]:
         if not isinstance(storage, TensorStorage) or storage.ndim != 1:
             raise TypeError(
@@ -145,6 +178,7 @@ class RFAABSampler(Sampler):
             )
         if len(storage) == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
+        self._check_storage(storage)
         index, info = self.sampler.sample(storage, batch_size)
         # Slice samplers return a 1-tuple of indices; their "batch_time" layout a [slices, time] index.
         flat = index[0] if isinstance(index, tuple) else index
@@ -189,6 +223,10 @@ class RFAABSampler(Sampler):
                 goal[rows] = field(key, source).to(goal.dtype)
 
         reward = self.reward_fn(next_achieved, goal).to(goal.dtype).reshape(batch_size, 1)
+        checked = self.__dict__.get("_checked")
+        if not (checked and checked[1]):
+            check_sparse_reward(self.reward_fn, next_achieved, goal, reward, self.success_reward)
+            self._checked = (checked[0] if checked else -1, True)
         if self.terminate_on_success:
             terminated = reward >= self.success_reward
         else:
@@ -301,5 +339,12 @@ class RFAABSampler(Sampler):
         self.sampler.loads(inner if inner.is_dir() else path)
 
     def __repr__(self) -> str:
-        name = type(self).__name__
-        return f"{name}({self.ratios.name}, sampler={self.sampler!r}, future_only={self.future_only})"
+        return f"RFAABSampler({self.ratios.name}, sampler={self.sampler!r}, future_only={self.future_only})"
+
+
+class _PrioritizedRFAABSampler(RFAABSampler):
+    """What ``RFAABSampler(..., sampler=<a PrioritizedSampler>)`` builds: the same sampler, which TorchRL's
+    buffers take for a ``PrioritizedSampler`` (everything they call on one is forwarded to the inner one)."""
+
+
+PrioritizedSampler.register(_PrioritizedRFAABSampler)

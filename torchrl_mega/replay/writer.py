@@ -10,14 +10,29 @@ from typing import Any
 
 import torch
 from tensordict import NestedKey, TensorDictBase
+from tensordict.utils import _unravel_key_to_tuple as _tuple
 from tensordict.utils import unravel_key
 from torchrl.data.replay_buffers.writers import Writer
 
-from torchrl_mega.keys import GoalKeys, resolve_next
+from torchrl_mega.envs.goal_env import require_entries
+from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys, resolve_next
 
 EPISODE_KEY = "episode"
 STEP_KEY = "episode_step"
 STEPS_LEFT_KEY = "episode_steps_left"
+
+
+def _differ(a: torch.Tensor, b: torch.Tensor, batch_dims: int) -> torch.Tensor:
+    """Where two ``[*batch, *feature]`` tensors differ (NaN equals NaN), over their first ``batch_dims``."""
+    same = (a == b) | (a.isnan() & b.isnan()) if a.is_floating_point() else a == b
+    return ~same.reshape(*same.shape[:batch_dims], -1).all(-1)
+
+
+def _mark_truncated(episode: TensorDictBase, done_key: NestedKey, truncated_key: NestedKey) -> None:
+    """Sets the last step's done (and truncated, where stored): the episode is cut there."""
+    for key in (done_key, truncated_key):
+        if key in episode.keys(True, True):
+            episode.get(key)[-1] = True
 
 
 class RFAABWriter(Writer):
@@ -40,10 +55,19 @@ class RFAABWriter(Writer):
     transitions, and :meth:`extend` returns, for each incoming transition, its storage slot once written
     (``-1`` while its episode is still running).
 
-    Batches must keep the collector's ``[envs, time]`` layout. A flattened batch (``batch.reshape(-1)``, the
-    usual TorchRL habit) would interleave the episodes of different envs, and future relabeling would then
-    hand one env's goals to another: when the batch carries the collector's trajectory ids (``traj_key``),
-    a trajectory that changes without its episode ending is an error; ``num_envs`` checks the env dimension.
+    An episode starts where its env was reset. Within a batch that is right after a ``done``; at the start
+    of a batch the writer also sees a reset that came without one (each ``env.rollout(T)`` resets its envs,
+    a new collector or ``reset_at_each_iter`` restart them): the first step's ``init_key`` (TorchRL's
+    :class:`~torchrl.envs.InitTracker`) is set, its trajectory id (``traj_key``) changed, or its observation
+    is not the next observation of the env's last step (``continuity_keys``). The unfinished episode is then
+    written as it stands, ended as truncated (its last ``("next", "done")`` and, where stored,
+    ``("next", "truncated")`` set), and the new steps start an episode of their own.
+
+    Batches must keep the ``[envs, time]`` layout of a collector or of ``env.rollout``. A flattened batch
+    (``batch.reshape(-1)``, the usual TorchRL habit) or a ``[time, envs]`` one interleaves the episodes of
+    different envs, and future relabeling would then hand one env's goals to another: a reset marker, a
+    trajectory change or an observation jump inside a batch where no episode ended is an error;
+    ``num_envs`` checks the env dimension.
 
     Unfinished episodes are part of :meth:`state_dict` (and :meth:`dumps`). After loading them, the writer
     ends them before it writes anything new, as truncated episodes: resumed envs restart, and their new
@@ -64,8 +88,12 @@ class RFAABWriter(Writer):
             before the layout existed; deprecated).
         num_envs: the number of parallel envs every batch must have (its leading dimension); ``None``
             (default) takes it from the first batch.
-        traj_key: the collector's trajectory ids, used to detect interleaved episodes. Defaults to
-            ``("collector", "traj_ids")``; batches without it are not checked.
+        traj_key: the collector's trajectory ids. Defaults to ``("collector", "traj_ids")``; batches without
+            it are not checked this way.
+        init_key: the entry marking an episode's first step. Defaults to ``"is_init"`` (``InitTracker``).
+        continuity_keys: entries whose ``"next"`` value at step ``t`` is their value at step ``t + 1``
+            inside an episode. Defaults to the layout's ``observation`` and ``achieved_goal``; those a batch
+            lacks (or lacks under ``"next"``) are not checked.
         continue_pending: keep loaded unfinished episodes running. Defaults to ``False``.
 
     Example:
@@ -88,6 +116,8 @@ class RFAABWriter(Writer):
         keys: GoalKeys | Sequence[NestedKey] | None = None,
         num_envs: int | None = None,
         traj_key: NestedKey = ("collector", "traj_ids"),
+        init_key: NestedKey = "is_init",
+        continuity_keys: Sequence[NestedKey] | None = None,
         continue_pending: bool = False,
     ) -> None:
         super().__init__()
@@ -109,15 +139,23 @@ class RFAABWriter(Writer):
         )
         self.num_envs = None if num_envs is None else int(num_envs)
         self.traj_key = unravel_key(traj_key)
+        self.init_key = unravel_key(init_key)
+        layout = keys or DEFAULT_KEYS
+        if continuity_keys is None:
+            continuity_keys = (layout.observation, layout.achieved_goal)
+        self.continuity_keys = [unravel_key(k) for k in continuity_keys]
+        self.truncated_key = unravel_key((*_tuple(self.done_key)[:-1], "truncated"))
         self.continue_pending = bool(continue_pending)
         self._cursor = 0
         self._episodes = 0
         self._write_count = 0
         self._pending: list[list[TensorDictBase]] = []
         self._end_pending_before_writing = False
-        # per env: the trajectory id of the last transition seen, and whether it ended its episode
+        # per env: the trajectory id of the last transition seen, whether it ended its episode, and the
+        # "next" values of the continuity keys
         self._last_traj: torch.Tensor | None = None
         self._last_done: torch.Tensor | None = None
+        self._last_next: dict[NestedKey, torch.Tensor] = {}
 
     # -- writing -------------------------------------------------------------------------------------------
     def add(self, data: TensorDictBase) -> torch.Tensor:
@@ -136,12 +174,8 @@ class RFAABWriter(Writer):
                 f"RFAABWriter(num_envs={self.num_envs}) got a batch of shape {tuple(data.shape)}: extend "
                 "with the collector's [envs, time] batch (not batch.reshape(-1))"
             )
-        self._check_trajectories(rows)
-        # "index" is what the buffer writes back into incoming batches; it is not part of a transition.
-        if self.store_keys is None:
-            rows = rows.exclude("index")
-        else:
-            rows = rows.select(*self.store_keys, strict=False)
+        require_entries("RFAABWriter", rows, {"done_key": self.done_key})
+        restarted = self._restarted(rows)
         if not self._pending:
             self._pending = [[] for _ in range(rows.shape[0])]
         elif len(self._pending) != rows.shape[0]:
@@ -149,6 +183,14 @@ class RFAABWriter(Writer):
                 f"RFAABWriter got batches from {rows.shape[0]} envs after {len(self._pending)}: "
                 "use one writer per set of parallel envs"
             )
+        if restarted is not None:
+            self._end_pending(restarted.nonzero().squeeze(-1).tolist())
+        self._remember_last(rows)
+        # "index" is what the buffer writes back into incoming batches; it is not part of a transition.
+        if self.store_keys is None:
+            rows = rows.exclude("index")
+        else:
+            rows = rows.select(*self.store_keys, strict=False)
         done = rows.get(self.done_key).reshape(rows.shape[0], rows.shape[1])
         ends = done.nonzero().tolist()  # one sync: [(env, t), ...] in env-major order
         finished: list[TensorDictBase] = []
@@ -176,26 +218,72 @@ class RFAABWriter(Writer):
                 out[env, s:e] = index[end - (e - s) : end]
         return out.reshape(data.shape)
 
-    def _check_trajectories(self, rows: TensorDictBase) -> None:
-        """Raises if a row's trajectory id changes where its episode did not end (interleaved envs)."""
-        if self.traj_key not in rows.keys(True, True):
-            return
-        ids = rows.get(self.traj_key).reshape(rows.shape[0], rows.shape[1])
-        done = rows.get(self.done_key).reshape(rows.shape[0], rows.shape[1]).bool()
-        if self._last_traj is not None and self._last_traj.shape[0] == ids.shape[0]:
-            after = ids
-            ids_before = torch.cat([self._last_traj[:, None], ids[:, :-1]], 1)
-            done_before = torch.cat([self._last_done[:, None], done[:, :-1]], 1)
-        else:
-            after, ids_before, done_before = ids[:, 1:], ids[:, :-1], done[:, :-1]
-        if bool(((after != ids_before) & ~done_before).any()):
+    def _restarted(self, rows: TensorDictBase) -> torch.Tensor | None:
+        """Which envs were reset before this batch without their episode ending (``[E]``, or ``None`` if it
+        cannot be told); raises if an episode starts inside the batch where none ended (interleaved envs)."""
+        present = set(rows.keys(True, True))
+        shape = rows.shape[:2]
+        done = rows.get(self.done_key).reshape(shape).bool()
+        starts: list[torch.Tensor] = []  # [E, T]: an episode starts at t (whether or not t - 1 was done)
+        if self.init_key in present:
+            starts.append(rows.get(self.init_key).reshape(shape).bool())
+        if self.traj_key in present:
+            ids = rows.get(self.traj_key).reshape(shape)
+            changed = torch.zeros(shape, dtype=torch.bool, device=ids.device)
+            changed[:, 1:] = ids[:, 1:] != ids[:, :-1]
+            if self._last_traj is not None and self._last_traj.shape[0] == shape[0]:
+                changed[:, 0] = ids[:, 0] != self._last_traj.to(ids.device)
+            starts.append(changed)
+        for key in self.continuity_keys:
+            next_key = unravel_key(("next", key))
+            if key not in present or next_key not in present:
+                continue
+            now, after = rows.get(key), rows.get(next_key)
+            jumped = torch.zeros(shape, dtype=torch.bool, device=now.device)
+            jumped[:, 1:] = _differ(now[:, 1:], after[:, :-1], 2)
+            last = self._last_next.get(key)
+            if last is not None and last.shape == now[:, 0].shape:
+                jumped[:, 0] = _differ(now[:, 0], last.to(now.device), 1)
+            starts.append(jumped)
+        if not starts:
+            return None
+        start = starts[0]
+        for more in starts[1:]:
+            start = start | more.to(start.device)
+        if bool((start[:, 1:] & ~done[:, :-1].to(start.device)).any()):
             raise ValueError(
-                "RFAABWriter: a trajectory changes in the middle of an episode, so the batch interleaves the "
-                "episodes of different envs (e.g. batch.reshape(-1)): extend with the collector's "
-                "[envs, time] batch"
+                "RFAABWriter: an episode starts inside the batch where none ended, so the batch interleaves "
+                "the episodes of different envs (e.g. batch.reshape(-1) or a [time, envs] batch): extend "
+                "with the [envs, time] batch that env.rollout or the collector gives"
             )
-        self._last_traj = ids[:, -1].clone()
-        self._last_done = done[:, -1].clone()
+        if not self._pending or len(self._pending) != shape[0]:
+            return None
+        return start[:, 0].cpu()
+
+    def _remember_last(self, rows: TensorDictBase) -> None:
+        present = set(rows.keys(True, True))
+        if self.traj_key in present:
+            self._last_traj = rows.get(self.traj_key).reshape(rows.shape[:2])[:, -1].clone()
+        self._last_done = rows.get(self.done_key).reshape(rows.shape[:2])[:, -1].bool().clone()
+        self._last_next = {
+            key: rows.get(("next", key))[:, -1].clone()
+            for key in self.continuity_keys
+            if key in present and unravel_key(("next", key)) in present
+        }
+
+    def _end_pending(self, envs: list[int]) -> torch.Tensor:
+        """Writes the unfinished episodes of ``envs`` as they stand, ended as truncated."""
+        finished = []
+        for env in envs:
+            chunks = self._pending[env]
+            if chunks:
+                episode = torch.cat(chunks) if len(chunks) > 1 else chunks[0].clone()
+                _mark_truncated(episode, self.done_key, self.truncated_key)
+                finished.append(episode)
+                self._pending[env] = []
+        if not finished:
+            return torch.zeros(0, dtype=torch.long)
+        return self._write_episodes(finished)
 
     def _write_episodes(self, episodes: list[TensorDictBase]) -> torch.Tensor:
         flat = torch.cat(episodes)
@@ -235,12 +323,10 @@ class RFAABWriter(Writer):
 
         Future relabeling of these episodes only uses the steps that were actually collected."""
         self._end_pending_before_writing = False
-        finished = [torch.cat(chunks) for chunks in self._pending if chunks]
-        self._pending = [[] for _ in self._pending]
+        written = self._end_pending(list(range(len(self._pending))))
         self._last_traj = self._last_done = None
-        if not finished:
-            return torch.zeros(0, dtype=torch.long)
-        return self._write_episodes(finished)
+        self._last_next = {}
+        return written
 
     @property
     def episodes_written(self) -> int:
@@ -258,6 +344,7 @@ class RFAABWriter(Writer):
         self._pending = []
         self._end_pending_before_writing = False
         self._last_traj = self._last_done = None
+        self._last_next = {}
         if empty_write_count:
             self._write_count = 0
 
@@ -278,6 +365,7 @@ class RFAABWriter(Writer):
         # the envs that produced these episodes restart: end them before anything new is written
         self._end_pending_before_writing = not self.continue_pending and any(self._pending)
         self._last_traj = self._last_done = None
+        self._last_next = {}
 
     def dumps(self, path: str | Path) -> None:
         path = Path(path)
