@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import warnings
 from collections.abc import Sequence
+from multiprocessing.context import get_spawning_popen
 from pathlib import Path
 from typing import Any
 
@@ -390,6 +391,17 @@ class RFAABWriter(Writer):
         saved = torch.load(path / "writer_pending.pt", weights_only=False)
         pending = [saved["pending"].get(str(i)) for i in range(saved["n_envs"])]
         self.load_state_dict({**meta, "pending": pending})
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Pickled to start another process (a multiprocess collector's workers): a copy there would write
+        # its own episodes with its own cursor over the same storage.
+        if get_spawning_popen() is not None:
+            raise RuntimeError(
+                "RFAABWriter cannot be sent to another process: it holds every env's unfinished episode and "
+                "the storage cursor; keep the replay buffer in the training process and rb.extend(batch) "
+                "there, from a single-process Collector"
+            )
+        return super().__getstate__()
 
     def __repr__(self) -> str:
         keys = "" if self.store_keys is None else f", store_keys={self.store_keys}"

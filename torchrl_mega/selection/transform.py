@@ -14,6 +14,7 @@ from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 from torchrl.envs.transforms.utils import _get_reset
 
+from torchrl_mega.envs.goal_env import check_sparse_reward, require_entries
 from torchrl_mega.keys import GoalKeys, resolve
 from torchrl_mega.selection.base import GoalSelector
 
@@ -44,6 +45,20 @@ class GoalSelectionTransform(Transform):
     - ``reached_key``: whether it was achieved on this step,
     - ``count_key``: how many steps of the episode achieved it (what go-explore reads),
     - ``success_key``: whether it was achieved at any step so far (intrinsic success, first-visit basis).
+
+    The transform's output is consistent by itself: ``("next", reward_key)`` is replaced by ``reward_fn``'s
+    reward for the behavioural goal it wrote into ``goal_key`` (-1 / 0 with
+    :class:`~torchrl_mega.envs.GoalEnvReward`, also for a maze whose own reward is 0 / 1), so a plain TorchRL
+    buffer and loss learn the goal the policy pursued. The env's reward for its own goal is
+    ``reward_fn(("next", achieved_goal), ("next", env_goal))``. ``done`` and ``terminated`` stay the env's:
+    they say where the env's episode ended (the collector resets there,
+    :class:`~torchrl_mega.replay.RFAABWriter` splits there), and training episodes go on after a success. A
+    first-visit-success terminal (mazes) belongs to the learning target, not to the episode: read it as
+    ``("next", reached_key)``, or let ``RFAABSampler(..., terminate_on_success=True)`` recompute it. Train
+    on envs that do not terminate on reaching their own goal (``terminate_on_success=False``, the default):
+    such a ``terminated`` would be about the env's goal, not the policy's.
+    ``reward_fn`` must give 0 (``success_reward``) for an achieved goal and -1 for a missed one; the first
+    step checks it.
 
     As in the reference implementation, an achievement on the step that ends the episode (``done``) counts
     neither for the intrinsic success nor for the count (go-explore): only steps after which the episode goes
@@ -94,6 +109,10 @@ class GoalSelectionTransform(Transform):
         reached_key, count_key, success_key: names of the tracking entries.
         done_key: the done entry that ends episodes; its level's reset entry of the parent env marks partial
             resets. Defaults to ``keys.done``.
+        reward_key: the reward rewritten for the behavioural goal (under ``"next"``). Defaults to
+            ``keys.reward``.
+        rewrite_reward: write the behavioural goal's reward there; ``False`` leaves the env's. Defaults to
+            ``True``.
         success_reward: reward of an achieved goal. Defaults to 0.
         ended_episode_candidates: hand the just-ended episode's achieved goals to the selector at a reset.
             Defaults to ``True``.
@@ -143,6 +162,8 @@ class GoalSelectionTransform(Transform):
         count_key: NestedKey = "goal_reached_count",
         success_key: NestedKey = "intrinsic_success",
         done_key: NestedKey | None = None,
+        reward_key: NestedKey | None = None,
+        rewrite_reward: bool = True,
         success_reward: float = 0.0,
         ended_episode_candidates: bool = True,
     ) -> None:
@@ -151,6 +172,7 @@ class GoalSelectionTransform(Transform):
         achieved_goal_key = resolve(keys, "achieved_goal", achieved_goal_key)
         observation_key = resolve(keys, "observation", observation_key)
         done_key = resolve(keys, "done", done_key)
+        reward_key = resolve(keys, "reward", reward_key)
         super().__init__(
             in_keys=[goal_key, achieved_goal_key, observation_key],
             out_keys=[goal_key, env_goal_key, reached_key, count_key, success_key],
@@ -165,6 +187,9 @@ class GoalSelectionTransform(Transform):
         self.count_key = count_key
         self.success_key = success_key
         self.done_key = done_key
+        self.reward_key = reward_key
+        self.rewrite_reward = bool(rewrite_reward)
+        self._reward_checked = False
         self.success_reward = success_reward
         self.ended_episode_candidates = bool(ended_episode_candidates)
         # a selector written against the three-argument select() still works: it just gets no recent goals
@@ -210,7 +235,9 @@ class GoalSelectionTransform(Transform):
     # -- episode boundaries --------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         batch = tensordict_reset.batch_size
-        new_env_goal = tensordict_reset.get(self.goal_key)
+        new_env_goal = tensordict_reset.get(self.goal_key, None)
+        if new_env_goal is None or self.observation_key not in tensordict_reset.keys(True, True):
+            self._require(tensordict_reset)
         device = new_env_goal.device
         reset = _get_reset(self.reset_key, tensordict).reshape(batch).to(device)
         keep = reset.logical_not().unsqueeze(-1)
@@ -288,9 +315,17 @@ class GoalSelectionTransform(Transform):
         goal = tensordict.get(self.goal_key)
         next_tensordict.set(self.env_goal_key, next_tensordict.get(self.goal_key))
         next_tensordict.set(self.goal_key, goal)
-        achieved = next_tensordict.get(self.achieved_goal_key)
+        achieved = next_tensordict.get(self.achieved_goal_key, None)
+        if achieved is None:
+            self._require(next_tensordict)
         reward = self.reward_fn(achieved, goal)
+        if not self._reward_checked:
+            check_sparse_reward(self.reward_fn, achieved, goal, reward, self.success_reward)
+            self._reward_checked = True
         reached = (reward.to(goal.device) >= self.success_reward).reshape(*goal.shape[:-1], 1)
+        env_reward = next_tensordict.get(self.reward_key, None) if self.rewrite_reward else None
+        if env_reward is not None:  # the reward for the goal the policy pursued
+            next_tensordict.set(self.reward_key, reward.to(env_reward).reshape(env_reward.shape))
         done = next_tensordict.get(self.done_key, None)
         # the reference counts an achievement (and grows go-explore) only on steps the episode goes on after
         counted = reached if done is None else reached & ~done.reshape(reached.shape).to(reached.device)
@@ -318,6 +353,18 @@ class GoalSelectionTransform(Transform):
             )
         return next_tensordict
 
+    def _require(self, data: Any) -> None:
+        """A one-line error naming an entry the env does not have and the argument that names it."""
+        require_entries(
+            "GoalSelectionTransform",
+            data,
+            {
+                "goal_key": self.goal_key,
+                "achieved_goal_key": self.achieved_goal_key,
+                "observation_key": self.observation_key,
+            },
+        )
+
     # -- specs ---------------------------------------------------------------------------------------------
     def _state_specs(self, goal_spec: TensorSpec) -> dict[NestedKey, TensorSpec]:
         """Specs of the per-env state, shaped as the goal (batch dims and one more)."""
@@ -331,6 +378,7 @@ class GoalSelectionTransform(Transform):
         }
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        self._require(observation_spec)
         for key, spec in self._state_specs(observation_spec[self.goal_key]).items():
             observation_spec[key] = spec
         return observation_spec
