@@ -4,6 +4,7 @@ TorchRL env's goal-key layout."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -12,7 +13,7 @@ import numpy as np
 import torch
 from tensordict import NestedKey
 from tensordict.utils import unravel_key
-from torchrl.envs import DoubleToFloat, EnvBase, GymWrapper, RenameTransform, TransformedEnv
+from torchrl.envs import DoubleToFloat, EnvBase, GymWrapper, RenameTransform, SerialEnv, TransformedEnv
 
 from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys
 
@@ -120,7 +121,12 @@ def rename_goal_keys(keys: GoalKeys) -> RenameTransform:
 
 
 def make_torchrl_goal_env(
-    env_id: str, *, device: str | torch.device = "cpu", keys: GoalKeys | None = None, **gym_kwargs: Any
+    env_id: str,
+    *,
+    num_envs: int | None = None,
+    device: str | torch.device = "cpu",
+    keys: GoalKeys | None = None,
+    **gym_kwargs: Any,
 ) -> EnvBase:
     """A TorchRL env for a gymnasium goal env: float32 entries plus an ``"is_success"`` observation.
 
@@ -128,6 +134,9 @@ def make_torchrl_goal_env(
         env_id: the gymnasium id.
 
     Keyword Args:
+        num_envs: ``None`` (default): one env. ``n``: a ``SerialEnv`` of ``n`` such envs (batch ``[n]``), on
+            which a :class:`~torchrl_mega.selection.GoalSelectionTransform` is appended; for worker processes,
+            ``ParallelEnv(n, partial(make_torchrl_goal_env, env_id))``.
         device: the env's device. Defaults to CPU.
         keys: a :class:`~torchrl_mega.keys.GoalKeys` layout the env's entries are renamed to
             (:func:`rename_goal_keys`); gymnasium's names if None.
@@ -140,7 +149,16 @@ def make_torchrl_goal_env(
         >>> env = make_torchrl_goal_env("FetchReach-v4", keys=GoalKeys(achieved_goal="ag"))
         >>> sorted(k for k in env.observation_spec.keys())
         ['ag', 'desired_goal', 'is_success', 'observation']
+        >>> make_torchrl_goal_env("FetchReach-v4", num_envs=3).rollout(2)["desired_goal"].shape
+        torch.Size([3, 2, 3])
     """
+    if num_envs is not None:
+        if int(num_envs) < 1:
+            raise ValueError(
+                f"make_torchrl_goal_env: num_envs must be a positive number of envs, got {num_envs}"
+            )
+        make = functools.partial(make_torchrl_goal_env, env_id, device=device, keys=keys, **gym_kwargs)
+        return SerialEnv(int(num_envs), make, device=device)
     env = SuccessInObservation(make_gym_goal_env(env_id, **gym_kwargs))
     env = TransformedEnv(GymWrapper(env, device=device), DoubleToFloat())
     if keys is not None and keys != DEFAULT_KEYS:

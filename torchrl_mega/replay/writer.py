@@ -93,8 +93,8 @@ class RFAABWriter(Writer):
             it are not checked this way.
         init_key: the entry marking an episode's first step. Defaults to ``"is_init"`` (``InitTracker``).
         continuity_keys: entries whose ``"next"`` value at step ``t`` is their value at step ``t + 1``
-            inside an episode. Defaults to the layout's ``observation`` and ``achieved_goal``; those a batch
-            lacks (or lacks under ``"next"``) are not checked.
+            inside an episode. Defaults to the layout's ``observation``; those a batch lacks (or lacks under
+            ``"next"``) are not checked.
         continue_pending: keep loaded unfinished episodes running. Defaults to ``False``.
 
     Example:
@@ -143,7 +143,7 @@ class RFAABWriter(Writer):
         self.init_key = unravel_key(init_key)
         layout = keys or DEFAULT_KEYS
         if continuity_keys is None:
-            continuity_keys = (layout.observation, layout.achieved_goal)
+            continuity_keys = (layout.observation,)
         self.continuity_keys = [unravel_key(k) for k in continuity_keys]
         self.truncated_key = unravel_key((*_tuple(self.done_key)[:-1], "truncated"))
         self.continue_pending = bool(continue_pending)
@@ -253,9 +253,10 @@ class RFAABWriter(Writer):
             start = start | more.to(start.device)
         if bool((start[:, 1:] & ~done[:, :-1].to(start.device)).any()):
             raise ValueError(
-                "RFAABWriter: an episode starts inside the batch where none ended, so the batch interleaves "
-                "the episodes of different envs (e.g. batch.reshape(-1) or a [time, envs] batch): extend "
-                "with the [envs, time] batch that env.rollout or the collector gives"
+                "RFAABWriter: an episode starts inside the batch where none ended (a reset marker, a new "
+                "trajectory id or an observation that is not the previous step's next one), so the batch "
+                "interleaves the episodes of different envs (e.g. batch.reshape(-1) or a [time, envs] "
+                "batch): extend with the [envs, time] batch that env.rollout or the collector gives"
             )
         if not self._pending or len(self._pending) != shape[0]:
             return None
