@@ -39,16 +39,13 @@ def test_td3_loss_wants_the_unbatched_action_spec_of_a_batched_env():
         batch_size=32,
     )
     rb.extend(env.rollout(50, break_when_any_done=False))
-    actor = TensorDictModule(
-        Cat(nn.Sequential(MLP(in_features=13, out_features=4, num_cells=[16]), nn.Tanh())),
-        in_keys=["observation", "desired_goal"],
-        out_keys=["action"],
-    )
-    critic = TensorDictModule(
-        Cat(MLP(in_features=17, out_features=1, num_cells=[16])),
-        in_keys=["observation", "desired_goal", "action"],
-        out_keys=["state_action_value"],
-    )
+
+    def network(in_keys, out_key, in_features, out_features, *last):
+        mlp = MLP(in_features=in_features, out_features=out_features, num_cells=[16])
+        return TensorDictModule(Cat(nn.Sequential(mlp, *last)), in_keys=in_keys, out_keys=[out_key])
+
+    actor = network(["observation", "desired_goal"], "action", 13, 4, nn.Tanh())
+    critic = network(["observation", "desired_goal", "action"], "state_action_value", 17, 1)
     assert env.action_spec.shape == (2, 4) and env.action_spec_unbatched.shape == (4,)
     with pytest.raises(RuntimeError):
         TD3Loss(actor, critic, action_spec=env.action_spec)(rb.sample())
