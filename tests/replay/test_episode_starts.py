@@ -89,3 +89,22 @@ def test_interleaved_batches_are_refused_and_lose_nothing():
         assert rb.writer.pending_transitions == 0 and len(rb) == 0
     rb.extend(batch)  # the [envs, time] batch as it came
     assert rb.writer.pending_transitions == 40
+
+
+def test_one_step_batches_as_train_py_collects_them():
+    # train.py's collector hands over [envs, 1] batches: the continuity check must take a single step
+    import torch
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from torchrl_mega.replay import RFAABWriter
+
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+    obs = torch.zeros(2, 1, 3)
+    for t in range(4):
+        done = torch.full((2, 1, 1), t == 3)
+        step = TensorDict(
+            {"observation": obs + t, ("next", "observation"): obs + t + 1, ("next", "done"): done}, [2, 1]
+        )
+        rb.extend(step)
+    assert len(rb) == 8  # both 4-step episodes, written whole

@@ -53,7 +53,7 @@ def test_save_and_restore_everything(tmp_path):
         agent.update(replay.sample())
         selector.optimization_step(step)
     schedule = OptimizationSchedule(2, min_buffer=0)
-    schedule.steps_for(3, len(replay))
+    schedule.calls_for(3)
     progress = RunProgress.every(5000, 1000, 0)
     progress.env_steps, progress.optim_steps = 350, 3
     stateful = {"agent": agent, "selector": selector, "schedule": schedule, "progress": progress}

@@ -26,7 +26,9 @@ STEPS_LEFT_KEY = "episode_steps_left"
 def _differ(a: torch.Tensor, b: torch.Tensor, batch_dims: int) -> torch.Tensor:
     """Where two ``[*batch, *feature]`` tensors differ (NaN equals NaN), over their first ``batch_dims``."""
     same = (a == b) | (a.isnan() & b.isnan()) if a.is_floating_point() else a == b
-    return ~same.reshape(*same.shape[:batch_dims], -1).all(-1)
+    if same.ndim == batch_dims:
+        return ~same
+    return ~same.flatten(batch_dims).all(-1)  # (flatten, not reshape: a batch may hold one step, T - 1 = 0)
 
 
 def _mark_truncated(episode: TensorDictBase, done_key: NestedKey, truncated_key: NestedKey) -> None:
