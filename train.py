@@ -36,6 +36,7 @@ from torchrl_mega.training import (
     desired_goal_coverage,
     divergence_advice,
     evaluate,
+    exploration_metrics,
     finite_actions,
     load_checkpoint,
     make_agent,
@@ -52,6 +53,7 @@ from torchrl_mega.training import (
     save_checkpoint,
     setup_run,
     training_state,
+    write_summary,
 )
 from torchrl_mega.training.cli import exit_on_bad_overrides
 
@@ -72,6 +74,7 @@ def train(
     train_env = make_train_env(cfg, selector, reward_fn)
     schedule = OptimizationSchedule(cfg.train.optimize_every, cfg.train.min_buffer)
     progress = RunProgress.every(cfg.train.eval_every, cfg.train.log_every, cfg.train.checkpoint_every)
+    exploration = exploration_metrics(cfg)  # PointMaze: maze cells reached by the stored achieved goals
     if resume_from is not None:
         state = load_checkpoint(resume_from, replay)
         restore_training_state(state, agent=agent, selector=selector, schedule=schedule, progress=progress)
@@ -104,7 +107,7 @@ def train(
             cfg.env.max_episode_steps,
             success=cfg.env.eval_success,
         )
-        progress.record_test(result["test_success"])
+        progress.record_test(result["test_success"], cfg.train.success_threshold, cfg.train.success_evals)
         log(result)
         return result["test_success"]
 
@@ -151,13 +154,15 @@ def train(
                         "optim_steps": progress.optim_steps,
                         "buffer_size": len(replay),
                         "desired_goal_coverage": desired_goal_coverage(replay, reward_fn),
+                        **exploration(replay),
                     }
                 )
         if progress.checkpoint_cadence.due(progress.env_steps) and not end:
             with timer.phase("checkpoint"):
                 checkpoint(batch)
         bar.update(n)
-        if end or guard.stop_requested:  # SIGINT / SIGTERM: stop after a whole step
+        solved = cfg.train.stop_at_success and progress.solved_at is not None  # the paper's success rule
+        if end or solved or guard.stop_requested:  # SIGINT / SIGTERM: stop after a whole step
             break
     bar.close()
     collector.shutdown()
@@ -165,10 +170,12 @@ def train(
         checkpoint(batch)
         raise guard.stopped(progress.env_steps)
 
-    # --- finish: a last evaluation and checkpoint ------------------------------------------------------
-    test()
+    # --- finish: a last evaluation (a solved run has just had it) and checkpoint -----------------------
+    if not solved:
+        test()
     checkpoint(batch)
     summary = progress.summary()
+    write_summary(run_dir, summary, solved=solved)
     print(
         f"done: {cfg.env.name} / {cfg.selector.name} / {cfg.agent.name}, {summary['env_steps']} env steps, "
         f"{summary['optim_steps']} optimisation steps: test success {summary['test_success']:.2f} "

@@ -32,13 +32,14 @@ from torchrl_mega.training.guard import (
     divergence_advice,
     finite_actions,
 )
-from torchrl_mega.training.metrics import desired_goal_coverage
+from torchrl_mega.training.metrics import CellsReached, desired_goal_coverage, exploration_metrics
 from torchrl_mega.training.progress import (
     Cadence,
     EpisodeStats,
     MetricMeans,
     RunProgress,
     truncate_scalar_logs,
+    write_summary,
 )
 from torchrl_mega.training.schedule import OptimizationSchedule
 from torchrl_mega.training.setup import (
@@ -53,6 +54,7 @@ from torchrl_mega.training.timing import PhaseTimer
 __all__ = [
     "RESUMABLE",
     "Cadence",
+    "CellsReached",
     "ConfigError",
     "EpisodeStats",
     "MetricMeans",
@@ -70,6 +72,7 @@ __all__ = [
     "desired_goal_coverage",
     "divergence_advice",
     "evaluate",
+    "exploration_metrics",
     "find_checkpoint",
     "finite_actions",
     "load_checkpoint",
@@ -90,4 +93,5 @@ __all__ = [
     "training_state",
     "truncate_scalar_logs",
     "validate_config",
+    "write_summary",
 ]

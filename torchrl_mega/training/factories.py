@@ -223,6 +223,8 @@ _NUMBERS: dict[str, tuple[bool, str, Callable[[float], bool]]] = {
     "train.eval_episodes": (True, ">= 1", lambda v: v >= 1),
     "train.eval_envs": (True, ">= 1", lambda v: v >= 1),
     "train.log_every": (True, ">= 0 (0: never)", lambda v: v >= 0),
+    "train.success_threshold": (False, "in [0, 1]", lambda v: 0 <= v <= 1),
+    "train.success_evals": (True, ">= 1", lambda v: v >= 1),
     "train.checkpoint_every": (True, ">= 0 (0: only the final checkpoint)", lambda v: v >= 0),
     "agent.lr": (False, "> 0", lambda v: 0 < v < math.inf),
     "agent.gamma": (False, "in [0, 1)", lambda v: 0 <= v < 1),

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import torch
 from tensordict import NestedKey
 from torchrl.data import ReplayBuffer
@@ -63,3 +66,61 @@ def desired_goal_coverage(
     pairs_a = achieved[None].expand(n, m, achieved.shape[-1]).reshape(n * m, -1)
     success = reward_fn(pairs_a, pairs_g).reshape(n, m) >= success_reward
     return float(success.any(-1).float().mean())
+
+
+POINTMAZE_ID = "torchrl_mega/PointMaze-v0"
+
+
+class CellsReached:
+    """PointMaze: how many of the maze's 100 cells the stored achieved goals have reached so far.
+
+    Counted incrementally: each call reads only the transitions stored since the previous one (all of them
+    on the first call, e.g. after ``resume=``), so logging it costs a few microseconds per new transition.
+    Once the buffer is full its ring overwrites old slots in place, so every call then reads all stored
+    goals; cells once reached stay counted. The count equals
+    :func:`torchrl_mega.plotting.cells_reached_curve` on the same goals, without reading a checkpoint.
+
+    Args:
+        key: the stored achieved goal. Defaults to ``keys.next("achieved_goal")``.
+        keys: the :class:`~torchrl_mega.keys.GoalKeys` layout the key defaults from.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+        >>> cells = CellsReached()
+        >>> goals = torch.tensor([[0.0, 0.0], [0.2, 0.1]])  # one cell
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): goals}, [2]))
+        >>> cells(rb)
+        {'cells_reached': 1.0}
+        >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.tensor([[3.0, 4.0]])}, [1]))
+        >>> cells(rb)
+        {'cells_reached': 2.0}
+    """
+
+    def __init__(self, key: NestedKey | None = None, keys: GoalKeys | None = None) -> None:
+        from torchrl_mega.envs.pointmaze import MAZE_SIZE
+
+        self.key = next_achieved_key(keys, key)
+        self.reached = torch.zeros(MAZE_SIZE * MAZE_SIZE, dtype=torch.bool)
+        self._seen = 0
+
+    @torch.no_grad()
+    def __call__(self, replay: ReplayBuffer) -> dict[str, float]:
+        from torchrl_mega.envs.pointmaze import cell_of
+
+        n = len(replay)
+        if n:
+            full = n >= replay.storage.max_size  # the ring overwrites slots: new goals can be anywhere
+            new = stored(replay, self.key)[0 if full or n < self._seen else self._seen : n]
+            self.reached[cell_of(new.reshape(-1, new.shape[-1])).unique().cpu()] = True
+            self._seen = n
+        return {"cells_reached": float(self.reached.sum())}
+
+
+def exploration_metrics(cfg: Any) -> Callable[[ReplayBuffer], dict[str, float]]:
+    """The env-specific exploration scalars ``train.py`` logs with the others: :class:`CellsReached` for
+    PointMaze (``env.id`` ``torchrl_mega/PointMaze-v0``), nothing for the other envs."""
+    if cfg.env.id == POINTMAZE_ID:
+        return CellsReached()
+    return lambda replay: {}

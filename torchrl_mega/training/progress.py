@@ -3,6 +3,7 @@ with the checkpoint."""
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import time
@@ -56,6 +57,8 @@ class RunProgress:
     last_test_success: float = float("nan")
     test_success_sum: float = 0.0
     evaluations: int = 0
+    success_streak: int = 0  # consecutive evaluations at or above the success rule's threshold
+    solved_at: int | None = None  # env step of the evaluation that first completed the success rule
     eval_cadence: Cadence = field(default_factory=lambda: Cadence(0))
     log_cadence: Cadence = field(default_factory=lambda: Cadence(0))
     checkpoint_cadence: Cadence = field(default_factory=lambda: Cadence(0))
@@ -69,12 +72,25 @@ class RunProgress:
             checkpoint_cadence=Cadence(checkpoint_every),
         )
 
-    def record_test(self, success: float) -> None:
-        """Books one evaluation's test success (last, best and running mean)."""
+    def record_test(self, success: float, threshold: float = 0.9, evals: int = 3) -> None:
+        """Books one evaluation's test success (last, best and running mean) and the success rule: the
+        first env step at which ``evals`` consecutive evaluations reached ``threshold`` is ``solved_at``.
+
+        Example:
+            >>> progress = RunProgress()
+            >>> for step, success in [(10, 0.95), (20, 0.5), (30, 0.9), (40, 1.0), (50, 0.93), (60, 1.0)]:
+            ...     progress.env_steps = step
+            ...     progress.record_test(success)
+            >>> progress.solved_at
+            50
+        """
         self.last_test_success = success
         self.best_test_success = max(self.best_test_success, success)
         self.test_success_sum += success
         self.evaluations += 1
+        self.success_streak = self.success_streak + 1 if success >= threshold else 0
+        if self.solved_at is None and self.success_streak >= evals:
+            self.solved_at = self.env_steps
 
     @property
     def mean_test_success(self) -> float:
@@ -88,8 +104,8 @@ class RunProgress:
         self.log_cadence.reschedule(log_every, self.env_steps)
         self.checkpoint_cadence.reschedule(checkpoint_every, self.env_steps)
 
-    def summary(self) -> dict[str, float]:
-        """What ``train.py`` reports and returns to sweepers."""
+    def summary(self) -> dict[str, float | None]:
+        """What ``train.py`` reports and returns to sweepers (``solved_at``: see :meth:`record_test`)."""
         return {
             "env_steps": self.env_steps,
             "optim_steps": self.optim_steps,
@@ -97,6 +113,7 @@ class RunProgress:
             "test_success": self.last_test_success,
             "best_test_success": self.best_test_success,
             "mean_test_success": self.mean_test_success,
+            "solved_at": self.solved_at,
         }
 
     def state_dict(self) -> dict[str, Any]:
@@ -107,6 +124,27 @@ class RunProgress:
             setattr(self, key, Cadence(**value) if key.endswith("_cadence") else value)
 
 
+SUMMARY_FILE = "summary.json"
+
+
+def write_summary(run_dir: str | Path, summary: dict[str, Any], *, solved: bool) -> Path:
+    """Writes a finished run's summary to ``<run_dir>/summary.json`` (atomically) with how it ended:
+    ``"end": "solved"`` (stopped by the success rule, ``train.stop_at_success``) or ``"budget"``
+    (``train.total_steps`` made). Its presence marks the run as finished.
+
+    Example:
+        >>> import tempfile
+        >>> path = write_summary(tempfile.mkdtemp(), RunProgress(env_steps=5).summary(), solved=False)
+        >>> json.loads(path.read_text())["end"]
+        'budget'
+    """
+    path = Path(run_dir) / SUMMARY_FILE
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps({**summary, "end": "solved" if solved else "budget"}, indent=1) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
 class EpisodeStats:
     """Running statistics of finished training episodes (train success, intrinsic success)."""
 
@@ -114,10 +152,11 @@ class EpisodeStats:
         self.recent_intrinsic: deque[float] = deque(maxlen=window)
         self._interval: dict[str, list[float]] = {"train_success": [], "intrinsic_success": []}
         self._t0 = time.perf_counter()
-        self._steps0 = 0
+        self._steps = 0  # env steps since the last flush (counted here: a resumed run starts mid-way)
 
     def add_batch(self, batch: TensorDictBase) -> int:
         """Reads the episodes that ended in a collector batch; returns how many ended."""
+        self._steps += batch.numel()
         done = batch.get(("next", "done")).squeeze(-1)
         if not bool(done.any()):
             return 0
@@ -136,9 +175,9 @@ class EpisodeStats:
         out = {k: sum(v) / len(v) for k, v in self._interval.items() if v}
         if self.recent_intrinsic:
             out["intrinsic_success_last10"] = sum(self.recent_intrinsic) / len(self.recent_intrinsic)
-        out["env_steps_per_s"] = (env_steps - self._steps0) / max(now - self._t0, 1e-9)
+        out["env_steps_per_s"] = self._steps / max(now - self._t0, 1e-9)
         self._interval = {k: [] for k in self._interval}
-        self._t0, self._steps0 = now, env_steps
+        self._t0, self._steps = now, 0
         return out
 
 
