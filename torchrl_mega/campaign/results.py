@@ -1,0 +1,141 @@
+"""The results copy: each run's small artefacts, mirrored from its run directory into the repository
+(``results/<campaign>/<run>/``) so that figures can be redrawn from a clone alone. Checkpoints stay out.
+
+A copy holds ``.hydra/config.yaml`` and ``.hydra/overrides.yaml`` (what the run was started with, the
+layout :func:`torchrl_mega.plotting.load_run` reads), ``config.yaml`` (that config with its interpolations
+resolved), ``logs/scalars/*.csv`` and, once the run has finished, ``summary.json``. Every file is replaced
+atomically, and files the run no longer has (e.g. of a lost run restarted from scratch) are removed.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from torchrl_mega.training.progress import SUMMARY_FILE
+
+__all__ = ["ResultsSync", "copy_results"]
+
+_HYDRA_FILES = (Path(".hydra") / "config.yaml", Path(".hydra") / "overrides.yaml")
+_RESOLVED = Path("config.yaml")
+
+
+def _sources(run_dir: Path) -> list[Path]:
+    """The artefacts of ``run_dir`` to copy, relative to it."""
+    files = [p for p in _HYDRA_FILES if (run_dir / p).is_file()]
+    files += sorted(p.relative_to(run_dir) for p in (run_dir / "logs" / "scalars").glob("*.csv"))
+    if (run_dir / SUMMARY_FILE).is_file():
+        files.append(Path(SUMMARY_FILE))
+    return files
+
+
+def _signature(run_dir: Path, files: list[Path]) -> tuple:
+    out = []
+    for rel in files:
+        try:
+            st = (run_dir / rel).stat()
+        except OSError:
+            continue
+        out.append((str(rel), st.st_size, st.st_mtime_ns))
+    return tuple(out)
+
+
+def _replace(dst: Path, data: bytes) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, dst)
+
+
+def copy_results(run_dir: str | Path, dest: str | Path) -> list[Path]:
+    """Mirrors the small artefacts of ``run_dir`` into ``dest`` (see the module docstring) and returns
+    the files copied. A run directory that does not exist copies nothing and removes nothing.
+
+    Example:
+        >>> import tempfile
+        >>> run, dest = Path(tempfile.mkdtemp()), Path(tempfile.mkdtemp()) / "mega_s0"
+        >>> (run / "logs" / "scalars").mkdir(parents=True)
+        >>> _ = (run / "logs" / "scalars" / "test_success.csv").write_text("100,0.5\\n")
+        >>> [str(p) for p in copy_results(run, dest)]
+        ['logs/scalars/test_success.csv']
+    """
+    run_dir, dest = Path(run_dir), Path(dest)
+    if not run_dir.is_dir():
+        return []
+    files = _sources(run_dir)
+    copied = []
+    for rel in files:
+        try:
+            data = (run_dir / rel).read_bytes()
+        except OSError:  # e.g. a CSV the run is rewriting at this moment: the next copy takes it
+            continue
+        _replace(dest / rel, data)
+        copied.append(rel)
+    config = run_dir / _HYDRA_FILES[0]
+    if config.is_file():
+        try:
+            resolved = OmegaConf.to_yaml(OmegaConf.load(config), resolve=True)
+        except OmegaConfBaseException:
+            resolved = None
+        if resolved is not None:
+            _replace(dest / _RESOLVED, resolved.encode())
+    keep = {dest / rel for rel in files} | {dest / _RESOLVED}
+    for path in dest.rglob("*") if dest.is_dir() else []:
+        if path.is_file() and path not in keep:
+            path.unlink()
+    return copied
+
+
+class ResultsSync:
+    """Copies every run's artefacts whose files changed, every ``every`` seconds in a background thread
+    (so a checkpoint's logs reach the repository within ``every`` seconds), and once more on exit.
+
+    Args:
+        run_dirs: ``{run name: its run directory}``.
+        results_dir: the campaign's results folder (``<results_dir>/<run name>/``).
+        every: seconds between passes.
+    """
+
+    def __init__(self, run_dirs: dict[str, Path], results_dir: Path, every: float = 60.0) -> None:
+        self.run_dirs, self.results_dir, self.every = run_dirs, Path(results_dir), float(every)
+        self._seen: dict[str, tuple] = {}
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+
+    def sync(self) -> list[str]:
+        """One pass; returns the runs copied."""
+        copied = []
+        with self._lock:
+            for name, run_dir in self.run_dirs.items():
+                if not run_dir.is_dir():
+                    continue
+                signature = _signature(run_dir, _sources(run_dir))
+                if signature and signature != self._seen.get(name):
+                    copy_results(run_dir, self.results_dir / name)
+                    self._seen[name] = signature
+                    copied.append(name)
+        return copied
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.every):
+            try:
+                self.sync()
+            except OSError:  # e.g. a disk full for a moment: the next pass copies again
+                continue
+
+    def __enter__(self) -> ResultsSync:
+        self.sync()
+        self._thread = threading.Thread(target=self._loop, name="results-sync", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        self.sync()
