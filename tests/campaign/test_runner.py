@@ -1,0 +1,226 @@
+"""The campaign runner end to end, on a tiny campaign of two short PointMaze runs: it finishes them, copies
+their results, skips them when started again, draws the figures from the results alone; it survives a
+kill -9 of itself or of a job, restarts a lost run from scratch, and refuses a second runner."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from torchrl_mega.campaign import CampaignError, campaign_states, load_campaign
+from torchrl_mega.plotting.runs import read_scalars
+from torchrl_mega.training.guard import lock_holder
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = [
+    "env=pointmaze",
+    "agent.hidden=[16]",
+    "train.num_envs=2",
+    "train.batch_size=32",
+    "train.min_buffer=80",
+    "train.random_steps=80",
+    "train.eval_envs=2",
+    "train.eval_episodes=2",
+    "train.eval_every=100",
+    "train.log_every=100",
+    "train.checkpoint_every=100",
+    "train.total_steps=400",
+    "train.progress=false",
+    "torch_threads=1",
+]
+
+
+@pytest.fixture
+def campaign(tmp_path):
+    path = tmp_path / "tiny.yaml"
+    spec = {
+        "name": "tiny",
+        "overrides": TINY,
+        "seeds": [[0]],
+        "methods": [
+            {"name": "mega", "label": "MEGA", "overrides": ["selector=mega"]},
+            {"name": "her", "label": "HER", "overrides": ["selector=env"]},
+        ],
+        "figures": [
+            {"name": "success", "title": "t", "methods": ["mega", "her"], "metrics": ["test_success"]},
+            {
+                "name": "hours",
+                "title": "t",
+                "methods": ["mega"],
+                "metrics": ["cells_reached"],
+                "x": "wall_clock",
+            },
+        ],
+    }
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+def _args(campaign, *more):
+    tmp = campaign.parent
+    dirs = ["--runs-dir", str(tmp / "runs"), "--results-dir", str(tmp / "results")]
+    return [sys.executable, "-m", "torchrl_mega.campaign", str(campaign), *more, *dirs]
+
+
+def _env():
+    return {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
+
+
+def cli(campaign, *more, timeout=300):
+    proc = subprocess.run(_args(campaign, *more), capture_output=True, text=True, timeout=timeout, env=_env())
+    return proc
+
+
+def start(campaign, *more):
+    return subprocess.Popen(
+        _args(campaign, "--jobs", "2", "--sync-every", "1", *more),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=_env(),
+        start_new_session=True,  # its own process group: killing the group is a reboot's kill
+    )
+
+
+def wait_for(condition, timeout=180):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return
+        time.sleep(0.5)
+    raise AssertionError("timed out")
+
+
+def checkpointed(run_dir):
+    return lambda: any((run_dir / "checkpoints").glob("[0-9]*/MANIFEST.json"))
+
+
+def campaign_log(campaign):
+    return (campaign.parent / "runs" / "campaign.log").read_text()
+
+
+def states(campaign):
+    tmp = campaign.parent
+    return {
+        s.spec.name: s.state for s in campaign_states(load_campaign(campaign), tmp / "runs", tmp / "results")
+    }
+
+
+def assert_whole_run(run_dir, steps=400):
+    """Every logged step once, up to the budget, and a summary."""
+    for csv in (run_dir / "logs" / "scalars").glob("*.csv"):
+        logged = [int(line.split(",")[0]) for line in csv.read_text().splitlines()]
+        assert len(logged) == len(set(logged)), csv
+    assert read_scalars(run_dir / "logs" / "scalars" / "test_success.csv").steps[-1] == steps
+    assert json.loads((run_dir / "summary.json").read_text())["env_steps"] == steps
+
+
+def test_runs_copy_results_skip_finished_runs_and_plot(campaign, tmp_path):
+    proc = cli(campaign, "--jobs", "2")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert states(campaign) == {"mega_s0": "finished", "her_s0": "finished"}
+    for name in ("mega_s0", "her_s0"):
+        assert_whole_run(tmp_path / "runs" / name)
+        copy = tmp_path / "results" / name
+        assert_whole_run(copy)  # the small artefacts, copied
+        assert (copy / ".hydra" / "config.yaml").is_file() and (copy / "config.yaml").is_file()
+        assert yaml.safe_load((copy / "config.yaml").read_text())["train"]["total_steps"] == 400
+        assert (copy / "logs" / "scalars" / "cells_reached.csv").is_file()
+        assert not list(copy.rglob("*.pt")) and not (copy / "checkpoints").exists()  # checkpoints stay out
+    status = cli(campaign, "status")
+    assert status.returncode == 0 and "mega_s0  finished at env step 400" in status.stdout
+    # started again: nothing to do, nothing launched
+    again = cli(campaign, "--jobs", "2")
+    assert again.returncode == 0
+    assert campaign_log(campaign).count("start mega_s0") == 1 and "resume" not in campaign_log(campaign)
+    # the figures come from the results folder alone: the run directories may be gone
+    os.rename(tmp_path / "runs", tmp_path / "runs.gone")
+    assert states(campaign) == {"mega_s0": "finished", "her_s0": "finished"}  # the results say so
+    plot = cli(campaign, "plot", "--out", str(tmp_path / "figures"))
+    assert plot.returncode == 0, plot.stderr[-2000:]
+    assert sorted(p.name for p in (tmp_path / "figures").iterdir()) == ["hours.png", "success.png"]
+
+
+def test_restart_after_kill_9_of_the_runner_resumes_a_second_runner_is_refused_a_lost_run_restarts(
+    campaign, tmp_path
+):
+    runner = start(campaign)
+    try:
+        wait_for(checkpointed(tmp_path / "runs" / "mega_s0"))
+        wait_for(
+            lambda: (tmp_path / "results" / "her_s0" / "logs" / "scalars").is_dir()
+        )  # copied at checkpoints
+        second = cli(campaign, "--jobs", "1", timeout=120)
+        assert second.returncode == 2
+        assert f"campaign tiny is already being run (runner pid {runner.pid}" in second.stderr
+        assert second.stderr.strip().splitlines()[-1].startswith("error: campaign tiny is already being run")
+        os.kill(runner.pid, signal.SIGKILL)  # the runner alone: its jobs may go on, holding their runs
+        runner.wait()
+    finally:
+        if runner.poll() is None:
+            os.killpg(runner.pid, signal.SIGKILL)
+    restarted = cli(campaign, "--jobs", "2")  # waits for any job still holding a run, resumes the others
+    assert restarted.returncode == 0, restarted.stdout[-3000:]
+    assert states(campaign) == {"mega_s0": "finished", "her_s0": "finished"}
+    for name in ("mega_s0", "her_s0"):
+        assert_whole_run(tmp_path / "runs" / name)
+    assert campaign_log(campaign).count("start mega_s0") == 1  # resumed or let finish, never started twice
+
+    # a lost run: killed with its runner (a reboot), then its directory is gone; its results stay
+    (tmp_path / "runs" / "her_s0" / "summary.json").unlink()
+    (tmp_path / "results" / "her_s0" / "summary.json").unlink()
+    import shutil
+
+    shutil.rmtree(tmp_path / "runs" / "her_s0")
+    assert states(campaign)["her_s0"] == "lost"
+    assert "lost (its run directory is gone" in cli(campaign, "status").stdout
+    again = cli(campaign, "--jobs", "2")
+    assert again.returncode == 0
+    assert "start her_s0 (lost)" in campaign_log(campaign)
+    assert_whole_run(tmp_path / "runs" / "her_s0")
+    assert_whole_run(tmp_path / "results" / "her_s0")
+
+
+def test_kill_9_of_a_job_resumes_it(campaign, tmp_path):
+    runner = start(campaign)
+    try:
+        run_dir = tmp_path / "runs" / "mega_s0"
+        wait_for(checkpointed(run_dir))
+        pid = lock_holder(run_dir)
+        assert pid and pid != runner.pid
+        os.kill(pid, signal.SIGKILL)
+        assert runner.wait(timeout=300) == 0
+    finally:
+        if runner.poll() is None:
+            os.killpg(runner.pid, signal.SIGKILL)
+    assert "resume mega_s0" in campaign_log(campaign)
+    assert states(campaign) == {"mega_s0": "finished", "her_s0": "finished"}
+    for name in ("mega_s0", "her_s0"):
+        assert_whole_run(tmp_path / "runs" / name)
+
+
+def test_bad_campaign_input_is_one_line(tmp_path, campaign):
+    with pytest.raises(CampaignError, match="unknown campaign 'nope': choose one of pointmaze"):
+        load_campaign("nope")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"methods": [{"name": "m", "overrides": ["selector=nope"]}]}))
+    proc = cli(bad, "--jobs", "1", timeout=120)
+    last = proc.stderr.strip().splitlines()[-1]  # (after gymnasium-robotics' import notice)
+    assert proc.returncode == 2 and last == "error: run m_s0: In 'config': Could not find 'selector/nope'"
+
+
+def test_the_pointmaze_campaign_lists_every_run_in_priority_order():
+    campaign = load_campaign("pointmaze")
+    names = [r.name for r in campaign.runs]
+    first = ["mega", "omega", "her", "mega_future4", "mega_no_cutoff", "mega_no_go_explore", "mega_flow"]
+    first += ["mega_rnd", "diverse", "achieved", "minq", "goaldisc", "mep", "entropy_gain"]
+    assert names[: len(first)] == [f"{m}_s0" for m in first]
+    assert names[len(first) :] == [f"{m}_s{s}" for m in first for s in (1, 2)]
+    mep = campaign.run("mep_s0").overrides
+    assert "selector=env" in mep and "train.mep=true" in mep and "train.stop_at_success=true" in mep
+    assert campaign.runs[0].overrides[0] == "+experiment=cpu_pointmaze_solve"
