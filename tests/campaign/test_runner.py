@@ -13,26 +13,19 @@ from pathlib import Path
 import pytest
 import yaml
 
+from tests.training.test_train import TINY as TRAIN_TINY
 from torchrl_mega.campaign import CampaignError, campaign_states, load_campaign
 from torchrl_mega.plotting.runs import read_scalars
 from torchrl_mega.training.guard import lock_holder
 
 ROOT = Path(__file__).resolve().parents[2]
-TINY = [
-    "env=pointmaze",
-    "agent.hidden=[16]",
-    "train.num_envs=2",
-    "train.batch_size=32",
-    "train.min_buffer=80",
+# test_train's tiny agent on PointMaze: 2 envs of 50-step episodes, a checkpoint every 100 env steps
+TINY = [*TRAIN_TINY[1:], "env=pointmaze", "train.eval_envs=2", "train.eval_episodes=2", "train.min_buffer=80"]
+TINY += [
     "train.random_steps=80",
-    "train.eval_envs=2",
-    "train.eval_episodes=2",
     "train.eval_every=100",
-    "train.log_every=100",
     "train.checkpoint_every=100",
     "train.total_steps=400",
-    "train.progress=false",
-    "torch_threads=1",
 ]
 
 

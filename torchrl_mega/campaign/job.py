@@ -100,6 +100,8 @@ def run_train(cfg: DictConfig) -> int:
         try:
             _train_script().main(cfg)
         except SystemExit as exit_:
+            if isinstance(exit_.code, int) and exit_.code < 0:  # submitit's exit after requeuing the job
+                raise
             code = exit_.code
         except Exception as err:  # a traceback: kept in job.log, reported in one line
             import traceback

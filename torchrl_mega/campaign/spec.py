@@ -67,6 +67,10 @@ class RunSpec:
     seed: int
     overrides: tuple[str, ...]
 
+    def run_dir(self, runs_dir: str | Path) -> Path:
+        """Its run directory under a campaign's ``runs_dir``."""
+        return Path(runs_dir) / self.name
+
 
 @dataclass(frozen=True)
 class Figure:
