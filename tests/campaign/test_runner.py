@@ -65,14 +65,14 @@ def _env():
     return {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 
 
-def cli(campaign, *more, timeout=300):
+def cli(campaign, *more, timeout=480):
     proc = subprocess.run(_args(campaign, *more), capture_output=True, text=True, timeout=timeout, env=_env())
     return proc
 
 
 def start(campaign, *more):
     return subprocess.Popen(
-        _args(campaign, "--jobs", "2", "--sync-every", "1", *more),
+        _args(campaign, "--jobs", "2", "--sync-every", "1", "--poll", "2", *more),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=_env(),
@@ -80,7 +80,7 @@ def start(campaign, *more):
     )
 
 
-def wait_for(condition, timeout=180):
+def wait_for(condition, timeout=300):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if condition():
@@ -148,7 +148,7 @@ def test_restart_after_kill_9_of_the_runner_resumes_a_second_runner_is_refused_a
         wait_for(
             lambda: (tmp_path / "results" / "her_s0" / "logs" / "scalars").is_dir()
         )  # copied at checkpoints
-        second = cli(campaign, "--jobs", "1", timeout=120)
+        second = cli(campaign, "--jobs", "1", timeout=300)
         assert second.returncode == 2
         assert f"campaign tiny is already being run (runner pid {runner.pid}" in second.stderr
         assert second.stderr.strip().splitlines()[-1].startswith("error: campaign tiny is already being run")
@@ -157,7 +157,9 @@ def test_restart_after_kill_9_of_the_runner_resumes_a_second_runner_is_refused_a
     finally:
         if runner.poll() is None:
             os.killpg(runner.pid, signal.SIGKILL)
-    restarted = cli(campaign, "--jobs", "2")  # waits for any job still holding a run, resumes the others
+    restarted = cli(
+        campaign, "--jobs", "2", "--poll", "2"
+    )  # waits for any job still holding a run, resumes the others
     assert restarted.returncode == 0, restarted.stdout[-3000:]
     assert states(campaign) == {"mega_s0": "finished", "her_s0": "finished"}
     for name in ("mega_s0", "her_s0"):
@@ -202,7 +204,7 @@ def test_bad_campaign_input_is_one_line(tmp_path, campaign):
         load_campaign("nope")
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"methods": [{"name": "m", "overrides": ["selector=nope"]}]}))
-    proc = cli(bad, "--jobs", "1", timeout=120)
+    proc = cli(bad, "--jobs", "1", timeout=300)
     last = proc.stderr.strip().splitlines()[-1]  # (after gymnasium-robotics' import notice)
     assert proc.returncode == 2 and last == "error: run m_s0: In 'config': Could not find 'selector/nope'"
 

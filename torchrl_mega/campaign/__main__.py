@@ -31,6 +31,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at once (joblib)")
     parser.add_argument("--launcher", default="joblib", choices=("joblib", "slurm", "basic"))
     parser.add_argument("--sync-every", type=float, default=60.0, help="seconds between results copies")
+    parser.add_argument("--poll", type=float, default=30.0, help="seconds between looks at held runs")
     parser.add_argument("--out", type=Path, help="plot: figures folder (default: docs/figures/campaign)")
     return parser
 
@@ -73,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(path)
             return 0
         launcher = launcher_overrides(args.launcher, args.jobs, args.overrides)
-        return run_campaign(campaign, runs_dir, results_dir, launcher=launcher, sync_every=args.sync_every)
+        return run_campaign(
+            campaign, runs_dir, results_dir, launcher=launcher, sync_every=args.sync_every, poll=args.poll
+        )
     except CampaignError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
