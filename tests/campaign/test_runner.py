@@ -148,6 +148,7 @@ def test_restart_after_kill_9_of_the_runner_resumes_a_second_runner_is_refused_a
         wait_for(
             lambda: (tmp_path / "results" / "her_s0" / "logs" / "scalars").is_dir()
         )  # copied at checkpoints
+        os.kill(runner.pid, signal.SIGSTOP)  # (holding its lock: it must not finish before the second starts)
         second = cli(campaign, "--jobs", "1", timeout=300)
         assert second.returncode == 2
         assert f"campaign tiny is already being run (runner pid {runner.pid}" in second.stderr
