@@ -1,8 +1,8 @@
 """How close is a training step to the cost of its optimisation step? The floor, our update, train.py's step.
 
     python benchmarks/step_vs_floor.py [--device cpu|cuda] [--steps 15000] [--threads 1] \
-        [--setting issue|paper_pointmaze|paper_fetch_stack2] [--cpu-preset] [--before OLD_CHECKOUT] \
-        [--rounds 3] [--compile] [--orders]
+        [--setting issue|cpu_pointmaze_solve|paper_pointmaze|paper_fetch_stack2] [--cpu-preset] \
+        [--before OLD_CHECKOUT] [--rounds 3] [--compile] [--orders]
 
 In one process, at one setting (default ``issue``: PointMaze, MEGA with KDE refits every optimisation step,
 2 x 256 networks, batch 512, 1 env, one optimisation step per env step):
@@ -57,6 +57,16 @@ SETTINGS: dict[str, tuple[list[str], int, int, int, float, tuple[int, ...], int,
             "train.num_envs=1",
             "train.optimize_every=1",
         ],
+        2,
+        2,
+        2,
+        0.95,
+        (256, 256),
+        512,
+        0.98,
+    ),
+    "cpu_pointmaze_solve": (
+        ["+experiment=cpu_pointmaze_solve", "selector=mega"],
         2,
         2,
         2,
