@@ -97,6 +97,15 @@ class EntropyGainConfig(SelectorConfig):
     bandwidth: Optional[float] = None  # null: the density's (KDE) bandwidth, else 0.1
 
 
+@dataclass
+class OMEGAEntropyGainConfig(OMEGAConfig, EntropyGainConfig):
+    """OMEGA's alpha (bias, kl_every, kl_samples) with entropy-gain picks (num_achieved, conditional_*);
+    ``kernel`` / ``bandwidth`` are the conditional KDEs', as in selector=entropy_gain (p_dg takes the
+    density's, as in selector=omega)."""
+
+    name: str = "omega_entropy_gain"
+
+
 SELECTOR_SCHEMAS: dict[str, type] = {
     "env": EnvSelectorConfig,
     "mega": SelectorConfig,
@@ -106,6 +115,7 @@ SELECTOR_SCHEMAS: dict[str, type] = {
     "minq": SelectorConfig,
     "goaldisc": GoalDiscConfig,
     "entropy_gain": EntropyGainConfig,
+    "omega_entropy_gain": OMEGAEntropyGainConfig,
 }
 
 

@@ -32,10 +32,10 @@ methods:
   - {name: minq, label: MinQ, overrides: [selector=minq]}
   - {name: goaldisc, label: GoalDisc, overrides: [selector=goaldisc]}
   - {name: mep, label: MEP, overrides: [selector=env, train.mep=true]}
-  # 5. Figure 11 (appendix D.3): MEGA's candidates scored by the learned entropy gain instead of the
-  # minimum density. (The OMEGA variant needs an entropy-gain option of selector=omega, which the selectors
-  # do not have yet.)
+  # 5. Figure 11 (appendix D.3): MEGA's and OMEGA's candidates scored by the learned entropy gain instead of
+  # the minimum density
   - {name: entropy_gain, label: MEGA with learned entropy gain, overrides: [selector=entropy_gain]}
+  - {name: omega_entropy_gain, label: OMEGA with learned entropy gain, overrides: [selector=omega_entropy_gain]}
 figures:
   - name: figure3_pointmaze
     title: "PointMaze (Figure 3): test success"
@@ -55,15 +55,15 @@ figures:
     metrics: [intrinsic_success]
   - name: figure11_entropy_gain
     title: "PointMaze: minimum density vs learned entropy gain (Figure 11)"
-    methods: [mega, entropy_gain, omega]
+    methods: [mega, entropy_gain, omega, omega_entropy_gain]
     metrics: [test_success, ag_entropy, omega_alpha]
   - name: figure11_wall_clock
     title: "PointMaze: minimum density vs learned entropy gain, against wall-clock time (Figure 11)"
-    methods: [mega, entropy_gain]
+    methods: [mega, entropy_gain, omega, omega_entropy_gain]
     metrics: [test_success]
     x: wall_clock
   - name: cells_reached
     title: "PointMaze: maze cells reached by the achieved goals"
     methods: [mega, omega, her, mega_future4, mega_no_cutoff, mega_no_go_explore, mega_flow, mega_rnd,
-              diverse, achieved, minq, goaldisc, mep, entropy_gain]
+              diverse, achieved, minq, goaldisc, mep, entropy_gain, omega_entropy_gain]
     metrics: [cells_reached]

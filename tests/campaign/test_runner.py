@@ -214,7 +214,16 @@ def test_the_pointmaze_campaign_lists_every_run_in_priority_order():
     campaign = load_campaign("pointmaze")
     names = [r.name for r in campaign.runs]
     first = ["mega", "omega", "her", "mega_future4", "mega_no_cutoff", "mega_no_go_explore", "mega_flow"]
-    first += ["mega_rnd", "diverse", "achieved", "minq", "goaldisc", "mep", "entropy_gain"]
+    first += [
+        "mega_rnd",
+        "diverse",
+        "achieved",
+        "minq",
+        "goaldisc",
+        "mep",
+        "entropy_gain",
+        "omega_entropy_gain",
+    ]
     assert names[: len(first)] == [f"{m}_s0" for m in first]
     assert names[len(first) :] == [f"{m}_s{s}" for m in first for s in (1, 2)]
     mep = campaign.run("mep_s0").overrides

@@ -24,7 +24,16 @@ from torchrl_mega.selection import (
 from torchrl_mega.training import compose_config
 
 CONF = Path(__file__).parents[2] / "conf"
-SELECTOR_FILES = ["mega", "omega", "diverse", "achieved", "minq", "goaldisc", "entropy_gain"]
+SELECTOR_FILES = [
+    "mega",
+    "omega",
+    "diverse",
+    "achieved",
+    "minq",
+    "goaldisc",
+    "entropy_gain",
+    "omega_entropy_gain",
+]
 DENSITY_FILES = ["kde", "flow", "rnd", "rnd_reference"]
 ENV_CFG = {"max_episode_steps": 50, "go_explore": 0.1}
 
@@ -63,7 +72,7 @@ def test_registry_matches_the_files():
 def test_every_selector_builds_and_selects(pointmaze_replay, agent, name):
     cfg = load("selector", name)
     density_cfg = {**load("density", "kde"), "fit_samples": 1000}  # keep the test fast
-    if name == "entropy_gain":
+    if name in ("entropy_gain", "omega_entropy_gain"):
         cfg["conditional_samples"] = 1000
     selector = build(pointmaze_replay, agent, cfg, density_cfg)
     assert isinstance(selector, GoalSelector)

@@ -38,7 +38,7 @@ PRESETS = {
     "paper_density_pointmaze": ("pointmaze", "mega", "kde", {"density": 3, "seed": 3}),
     "paper_ablation_pointmaze": ("pointmaze", "mega", "kde", {"ablation": 4, "seed": 3}),
     "paper_ablation_fetch_stack2": ("fetch_stack2", "mega", "kde", {"ablation": 4, "seed": 3}),
-    "paper_entropy_gain_pointmaze": ("pointmaze", "env", "kde", {"selector": 2, "seed": 3}),
+    "paper_entropy_gain_pointmaze": ("pointmaze", "env", "kde", {"selector": 4, "seed": 3}),
     "paper_antmaze_small": ("antmaze_small", "env", "kde", {"selector": 2, "seed": 3}),
     "cpu_pointmaze": ("pointmaze", "env", "kde", {}),
     "cpu_fetch_push": ("fetch_push", "env", "kde", {}),

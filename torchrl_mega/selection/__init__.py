@@ -30,7 +30,8 @@ from torchrl_mega.selection.factory import (
 )
 from torchrl_mega.selection.go_explore import GoExploreTransform
 from torchrl_mega.selection.goal_disc import GoalDiscSelector
-from torchrl_mega.selection.omega import OMEGASelector, omega_alpha
+from torchrl_mega.selection.omega import OMEGAEntropyGainSelector, OMEGASelector
+from torchrl_mega.selection.omega_mixin import OMEGAMixin, omega_alpha
 from torchrl_mega.selection.selectors import (
     AchievedSelector,
     Candidates,
@@ -59,6 +60,8 @@ __all__ = [
     "GoalSelector",
     "MEGASelector",
     "MinQSelector",
+    "OMEGAEntropyGainSelector",
+    "OMEGAMixin",
     "OMEGASelector",
     "QCutoff",
     "ReplayDensity",

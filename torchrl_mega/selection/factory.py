@@ -1,10 +1,10 @@
 """Building selectors, density models and go-explore from (Hydra) config mappings.
 
 The settings and their defaults are the schemas of :mod:`torchrl_mega.config` (``SelectorConfig``,
-``OMEGAConfig``, ``GoalDiscConfig``, ``EntropyGainConfig``; ``KDEConfig``, ``FlowConfig``, ``RNDConfig``): a
-partial mapping is completed with them, and a key they lack is an error. From the env config the factories
-read ``max_episode_steps`` (T: the cutoff's horizon, entropy gain's refit cadence; 50 if absent) and
-``go_explore`` (the epsilon step).
+``OMEGAConfig``, ``GoalDiscConfig``, ``EntropyGainConfig``, ``OMEGAEntropyGainConfig``; ``KDEConfig``,
+``FlowConfig``, ``RNDConfig``): a partial mapping is completed with them, and a key they lack is an error.
+From the env config the factories read ``max_episode_steps`` (T: the cutoff's horizon, entropy gain's refit
+cadence; 50 if absent) and ``go_explore`` (the epsilon step).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from torchrl_mega.selection.cutoff import QCutoff
 from torchrl_mega.selection.entropy_gain import EntropyGainSelector
 from torchrl_mega.selection.go_explore import GoExploreTransform
 from torchrl_mega.selection.goal_disc import GoalDiscSelector
-from torchrl_mega.selection.omega import OMEGASelector
+from torchrl_mega.selection.omega import OMEGAEntropyGainSelector, OMEGASelector
 from torchrl_mega.selection.selectors import (
     AchievedSelector,
     DiverseSelector,
@@ -159,15 +159,14 @@ def _minq(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
     return MinQSelector(refs["replay"], refs["agent"], **_common(cfg, refs))
 
 
+def _alpha(cfg: Any) -> dict[str, Any]:
+    """OMEGA's alpha settings (selector=omega, selector=omega_entropy_gain)."""
+    return {"bias": cfg.bias, "kl_every": cfg.kl_every, "kl_samples": cfg.kl_samples}
+
+
 def _omega(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
     return OMEGASelector(
-        refs["replay"],
-        refs["agent"],
-        density=_density(refs),
-        bias=cfg.bias,
-        kl_every=cfg.kl_every,
-        kl_samples=cfg.kl_samples,
-        **_common(cfg, refs),
+        refs["replay"], refs["agent"], density=_density(refs), **_alpha(cfg), **_common(cfg, refs)
     )
 
 
@@ -190,21 +189,34 @@ def _goaldisc(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
     )
 
 
-def _entropy_gain(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
+def _gain(
+    cfg: Any, refs: dict[str, Any], kde_names: tuple[str, str] = ("kernel", "bandwidth")
+) -> dict[str, Any]:
+    """The entropy-gain selectors' arguments; their conditional KDEs' kernel and bandwidth (passed as
+    ``kde_names``) are the config's, else the achieved-goal KDE's, else Gaussian, 0.1, and the conditional's
+    refit cadence defaults to the episode length T."""
     density = _density(refs)
-    model = density.model
-    kde = model if isinstance(model, KDEDensity) else None
-    return EntropyGainSelector(
-        refs["replay"],
-        refs["agent"],
-        density=density,
-        num_achieved=cfg.num_achieved,
-        conditional_fit_every=cfg.conditional_fit_every or refs["horizon"],
-        conditional_samples=cfg.conditional_samples,
-        kernel=cfg.kernel or (kde.kernel if kde is not None else "gaussian"),
-        bandwidth=cfg.bandwidth or (kde.bandwidth if kde is not None else 0.1),
+    kde = density.model if isinstance(density.model, KDEDensity) else None
+    return {
+        "density": density,
+        "num_achieved": cfg.num_achieved,
+        "conditional_fit_every": cfg.conditional_fit_every or refs["horizon"],
+        "conditional_samples": cfg.conditional_samples,
+        kde_names[0]: cfg.kernel or (kde.kernel if kde is not None else "gaussian"),
+        kde_names[1]: cfg.bandwidth or (kde.bandwidth if kde is not None else 0.1),
         **_common(cfg, refs),
-    )
+    }
+
+
+def _entropy_gain(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
+    return EntropyGainSelector(refs["replay"], refs["agent"], **_gain(cfg, refs))
+
+
+def _omega_entropy_gain(cfg: Any, refs: dict[str, Any]) -> GoalSelector:
+    # the config's kernel / bandwidth are the conditional KDEs' (as in selector=entropy_gain); p_dg's follow
+    # the achieved-goal KDE (as in selector=omega)
+    kwargs = _gain(cfg, refs, ("conditional_kernel", "conditional_bandwidth"))
+    return OMEGAEntropyGainSelector(refs["replay"], refs["agent"], **kwargs, **_alpha(cfg))
 
 
 SELECTORS: dict[str, Callable[[Any, dict[str, Any]], GoalSelector]] = {
@@ -216,6 +228,7 @@ SELECTORS: dict[str, Callable[[Any, dict[str, Any]], GoalSelector]] = {
     "minq": _minq,
     "goaldisc": _goaldisc,
     "entropy_gain": _entropy_gain,
+    "omega_entropy_gain": _omega_entropy_gain,
 }
 
 

@@ -1,34 +1,27 @@
-"""OMEGA (Algorithm 2, OMEGA_SELECT): pursue the env's goal with probability alpha, else MEGA."""
+"""OMEGA (Algorithm 2, OMEGA_SELECT): pursue the env's goal with probability alpha, else MEGA (or, in
+:class:`OMEGAEntropyGainSelector`, the learned entropy gain of appendix D.3).
+
+Both take the alpha machinery from :class:`~torchrl_mega.selection.omega_mixin.OMEGAMixin`.
+"""
 
 from __future__ import annotations
 
-import math
+from typing import Any
 
-import torch
 from tensordict import NestedKey
 from torch import nn
 from torchrl.data import ReplayBuffer
 
-from torchrl_mega.density import KDEDensity
-from torchrl_mega.keys import GoalKeys, resolve
-from torchrl_mega.selection.candidates import num_stored, sample_stored, stored
+from torchrl_mega.keys import GoalKeys
 from torchrl_mega.selection.cutoff import QCutoff
-from torchrl_mega.selection.selectors import Candidates, MEGASelector, QFunction, ReplayDensity, on_cadence
+from torchrl_mega.selection.entropy_gain import EntropyGainSelector
+from torchrl_mega.selection.omega_mixin import OMEGAMixin, omega_alpha
+from torchrl_mega.selection.selectors import MEGASelector, QFunction, ReplayDensity
 
-__all__ = ["OMEGASelector", "omega_alpha"]
-
-
-def omega_alpha(kl: float, bias: float = -3.0) -> float:
-    """``alpha = 1 / max(b + KL(p_dg || p_ag), 1)``.
-
-    Example:
-        >>> omega_alpha(2.0), omega_alpha(5.0), omega_alpha(13.0)
-        (1.0, 0.5, 0.1)
-    """
-    return 1.0 / max(bias + float(kl), 1.0)
+__all__ = ["OMEGAEntropyGainSelector", "OMEGASelector", "omega_alpha"]
 
 
-class OMEGASelector(MEGASelector):
+class OMEGASelector(OMEGAMixin, MEGASelector):
     """OMEGA: the env's desired goal with probability ``alpha`` (if its Q passes the cutoff), else MEGA.
 
     ``alpha = 1 / max(b + KL(p_dg || p_ag), 1)`` with ``b = -3``. Every ``kl_every`` (100) optimisation steps,
@@ -39,7 +32,8 @@ class OMEGASelector(MEGASelector):
 
     At episode start, per env: with probability alpha and only if ``Q(s0, g_env) >= cutoff`` (when a cutoff is
     used) the env's goal is pursued; otherwise MEGA selects. The env goal's Q is computed in the same batched
-    critic call as the candidates'.
+    critic call as the candidates'. (This switch is :class:`OMEGAMixin`'s, shared with
+    :class:`OMEGAEntropyGainSelector`.)
 
     With a flow the KL is computed in the flow's z-scored space (both log-densities share it). With RND the
     "log-density" is a negative prediction error, so the KL and alpha are only a heuristic.
@@ -67,8 +61,6 @@ class OMEGASelector(MEGASelector):
         0.6666666666666666
     """
 
-    _mean_metrics = ("env_goal_fraction",)
-
     def __init__(
         self,
         replay: ReplayBuffer,
@@ -94,69 +86,84 @@ class OMEGASelector(MEGASelector):
             num_candidates=num_candidates,
             candidate_key=candidate_key,
             keys=keys,
+            bias=bias,
+            kl_every=kl_every,
+            kl_samples=kl_samples,
+            env_goal_key=env_goal_key,
+            dg_kernel=kernel,
+            dg_bandwidth=bandwidth,
         )
-        if kl_every < 1 or kl_samples < 1:
-            raise ValueError(f"kl_every and kl_samples must be positive, got {kl_every}, {kl_samples}")
-        self.bias = float(bias)
-        self.kl_every = int(kl_every)
-        self.kl_samples = int(kl_samples)
-        self.env_goal_key = resolve(keys, "env_goal", env_goal_key)
-        ag_model = density.model
-        ag_kde = ag_model if isinstance(ag_model, KDEDensity) else None
-        kernel = kernel or (ag_kde.kernel if ag_kde is not None else "gaussian")
-        bandwidth = bandwidth or (ag_kde.bandwidth if ag_kde is not None else 0.1)
-        normalize = ag_kde.normalize if ag_kde is not None else bool(getattr(ag_model, "normalize", True))
-        self.dg_density = KDEDensity(kernel=kernel, bandwidth=bandwidth, normalize=normalize).to(
-            density.device
+
+
+class OMEGAEntropyGainSelector(OMEGAMixin, EntropyGainSelector):
+    """OMEGA with entropy-gain picks (appendix D.3, Figure 11): the env's desired goal with probability
+    ``alpha`` (if its Q passes the cutoff), else the valid candidate of largest expected entropy gain.
+
+    alpha, its KL estimate and their cadence are :class:`OMEGASelector`'s (:class:`OMEGAMixin`); the
+    candidates, the learned conditional ``q(g'|g)``, its refit cadence and the scores are
+    :class:`~torchrl_mega.selection.EntropyGainSelector`'s: where the env's goal is not kept, the pick is the
+    one the entropy-gain selector makes from the same candidates.
+
+    It has two kinds of KDE, so two names for each kernel setting: ``conditional_kernel`` /
+    ``conditional_bandwidth`` for the entropy gain's ``p_bg`` and joint KDEs (``EntropyGainSelector``'s
+    ``kernel`` / ``bandwidth``), ``dg_kernel`` / ``dg_bandwidth`` for OMEGA's ``p_dg`` (``OMEGASelector``'s
+    ``kernel`` / ``bandwidth``). A bare ``kernel=`` or ``bandwidth=`` is refused as ambiguous.
+
+    Args:
+        replay: the replay buffer.
+        q_function: ``Q(s, g, pi(s, g))`` for the cutoff, e.g. ``agent.q_value``.
+
+    Keyword Args:
+        density: the achieved-goal :class:`ReplayDensity` (``p_ag``, MEGA's and OMEGA's).
+        cutoff: a :class:`QCutoff` or ``None``.
+        num_candidates: ``N``. Defaults to 100.
+        bias, kl_every, kl_samples, env_goal_key: OMEGA's (see :class:`OMEGASelector`): ``b`` (-3), the
+            refit cadence of ``p_dg`` and alpha (100), desired goals per refit (1,000), where the env's
+            goals are stored.
+        num_achieved, conditional_fit_every, conditional_samples, behavioural_key: the entropy gain's (see
+            :class:`~torchrl_mega.selection.EntropyGainSelector`): ``K`` (10), the conditional's refit
+            cadence (50: set the episode length ``T``), pairs per refit (10,000), the stored behavioural goal.
+        conditional_kernel, conditional_bandwidth: of the two conditional KDEs. Default to Gaussian, 0.1.
+        dg_kernel, dg_bandwidth: of ``p_dg``. Default to the achieved-goal KDE's (Gaussian, 0.1 otherwise).
+        candidate_key, keys: the stored keys (see :class:`~torchrl_mega.selection.CandidateSelector`).
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> from torchrl_mega.density import KDEDensity
+        >>> ag = torch.randn(50, 2)
+        >>> data = {("next", "achieved_goal"): ag, "desired_goal": ag + 0.1, "env_goal": ag.flip(0)}
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+        >>> _ = rb.extend(TensorDict(data, [50]))
+        >>> density = ReplayDensity(KDEDensity(), rb, fit_samples=500)
+        >>> selector = OMEGAEntropyGainSelector(
+        ...     rb, density=density, kl_every=1, conditional_fit_every=1, conditional_samples=500)
+        >>> selector.optimization_step(1)  # p_ag, then q(g'|g), then p_dg and alpha
+        >>> float(selector.alpha)  # the env's goals are distributed as the achieved ones
+        1.0
+        >>> goal = selector.select(torch.zeros(2, 2), torch.full((2, 2), 9.0), torch.zeros(2, 2))
+        >>> goal.tolist(), selector.last.extra["score"].shape  # alpha 1: the env's goal
+        ([[9.0, 9.0], [9.0, 9.0]], torch.Size([2, 100]))
+    """
+
+    _mean_metrics = (*OMEGAMixin._mean_metrics, *EntropyGainSelector._mean_metrics)
+
+    def __init__(
+        self,
+        replay: ReplayBuffer,
+        q_function: QFunction | nn.Module | None = None,
+        *,
+        conditional_kernel: str = "gaussian",
+        conditional_bandwidth: float = 0.1,
+        **kwargs: Any,
+    ) -> None:
+        for name in ("kernel", "bandwidth"):
+            if name in kwargs:
+                raise TypeError(
+                    f"{type(self).__name__}: {name}= is ambiguous: pass conditional_{name}= (the entropy "
+                    f"gain's q(g'|g) KDEs) or dg_{name}= (OMEGA's desired-goal KDE p_dg)"
+                )
+        super().__init__(
+            replay, q_function, kernel=conditional_kernel, bandwidth=conditional_bandwidth, **kwargs
         )
-        self.register_buffer("alpha", torch.zeros((), dtype=torch.float64))
-        self.register_buffer("kl", torch.tensor(float("nan"), dtype=torch.float64))
-
-    def optimization_step(self, step: int) -> None:
-        super().optimization_step(step)  # the achieved-goal model first: p_dg uses its statistics
-        if on_cadence(step, self.kl_every):  # calls kl_every, 2 kl_every, ... (from the first env step)
-            self.update_alpha()
-
-    @torch.no_grad()
-    def update_alpha(self) -> float | None:
-        """Refits ``p_dg``, re-estimates the KL and alpha; returns alpha (``None`` if it cannot yet)."""
-        if self.density is None or not self.density.fitted or num_stored(self.replay) == 0:
-            return None
-        key = self.env_goal_key
-        try:
-            stored(self.replay, key)
-        except KeyError:
-            key = self.keys.desired_goal  # no goal-selection transform: the stored goal is the env's
-        x = sample_stored(self.replay, self.kl_samples, key, device=self.density.device)
-        stats = self.density.normalization()
-        if stats is not None and self.dg_density.normalize:
-            self.dg_density.fit(x, mean=stats[0], std=stats[1])
-        else:
-            self.dg_density.fit(x)
-        kl = float((self.dg_density.log_prob(x).double() - self.density.log_prob(x).double()).mean())
-        self.kl.fill_(kl)
-        self.alpha.fill_(omega_alpha(kl, self.bias) if math.isfinite(kl) else 0.0)
-        return float(self.alpha)
-
-    def _extra_goals(self, desired_goal: torch.Tensor) -> torch.Tensor:
-        return desired_goal.unsqueeze(1)
-
-    def _finalize(self, ctx: Candidates) -> torch.Tensor:
-        n = ctx.chosen.shape[0]
-        keep = torch.rand(n, device=ctx.chosen.device) < self.alpha.to(ctx.chosen.device)
-        if self.cutoff is not None:
-            assert ctx.extra_q is not None
-            keep &= self.cutoff.valid(ctx.extra_q[:, 0])
-        ctx.extra["env_goal"] = keep
-        self._mean("env_goal_fraction", keep.float())
-        return torch.where(keep.unsqueeze(-1), ctx.desired_goal.to(ctx.chosen), ctx.chosen)
-
-    def metrics(self) -> dict[str, float]:
-        out = super().metrics()
-        out["omega_alpha"] = float(self.alpha)
-        if not math.isnan(float(self.kl)):
-            out["omega_kl"] = float(self.kl)
-        return out
-
-    def extra_repr(self) -> str:
-        return f"{super().extra_repr()}, bias={self.bias}, alpha={float(self.alpha):.4f}"
