@@ -57,7 +57,7 @@ def test_resumable_overrides_apply(run_dir):
     args = ["++train.total_steps=5000", "agent.lr=1e-4", "train.eval_every=300", "torch_threads=1"]
     cfg, _, _ = _resume(run_dir, *args)
     assert (cfg.train.total_steps, cfg.agent.lr, cfg.train.eval_every) == (5000, 1e-4, 300)
-    assert cfg.train.buffer_size == 1000 + 50 * 4  # the run's capacity, not one computed for 5000 steps
+    assert cfg.train.buffer_size == 5000 + 50 * 4  # a buffer that held the whole run grows with the budget
     cfg, _, _ = _resume(
         run_dir, "agent.compile=true", "agent.fused_adam=false"
     )  # kernels, not what is learned

@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import is_tensor_collection
-from torchrl.data import TensorDictReplayBuffer
+from tensordict import TensorDict, is_tensor_collection
+from torchrl.data import TensorDictReplayBuffer, TensorStorage
 
 CHECKPOINT_DIR = "checkpoint"  # the pointer (a symlink; a directory in the old layout)
 CHECKPOINTS_DIR = "checkpoints"
@@ -331,11 +331,56 @@ def load_checkpoint(path: str | Path, replay: TensorDictReplayBuffer | None = No
     try:
         state = torch.load(path / "state.pt", weights_only=False, map_location="cpu")
         if replay is not None and (path / "replay").exists():
-            replay.loads(path / "replay")
+            _load_replay(replay, path / "replay")
     except _READ_ERRORS as err:  # an old-layout checkpoint, which has no manifest to check
         raise DamagedCheckpointError(f"checkpoint {path} cannot be read: {_one_line(err)}") from err
     set_rng_state(state.pop("rng"))
     return state
+
+
+def _load_replay(replay: TensorDictReplayBuffer, path: Path) -> None:
+    """``replay.loads(path)`` into a storage at least as large as the one saved: a larger one (a run extended
+    to more env steps) holds the saved transitions in its first slots and has the rest free."""
+    storage = replay._storage
+    saved, capacity = _saved_capacity(path / "storage"), getattr(storage, "max_size", None)
+    if saved is None or capacity is None or saved == capacity or not isinstance(storage, TensorStorage):
+        replay.loads(path)
+        return
+    if saved > capacity:  # loading would drop transitions
+        raise DamagedCheckpointError(
+            f"checkpoint {path.parent} holds a replay of {saved} transitions, more than this run's buffer of "
+            f"{capacity}: resume with train.buffer_size={saved} or more"
+        )
+    storage.max_size = saved  # TorchRL loads into a storage of the saved size ...
+    try:
+        replay.loads(path)
+    finally:
+        grow_storage(storage, capacity)  # ... which then grows
+
+
+def grow_storage(storage: TensorStorage, capacity: int) -> None:
+    """Grows a tensor storage to ``capacity`` slots in place, keeping what it holds (new slots are zeros)."""
+    if storage.initialized:
+        data = storage._storage
+        extra = capacity - data.shape[0]
+        if extra < 0:
+            raise ValueError(f"cannot shrink a storage of {data.shape[0]} slots to {capacity}")
+
+        def grow(t: torch.Tensor) -> torch.Tensor:
+            return torch.cat([t, t.new_zeros((extra, *t.shape[1:]))])
+
+        storage._storage = (
+            grow(data) if isinstance(data, torch.Tensor) else data.apply(grow, batch_size=[capacity])
+        )
+    storage.max_size = int(capacity)
+
+
+def _saved_capacity(path: Path) -> int | None:
+    """The number of slots of a dumped tensor storage (memory-mapped, so nothing is read), or ``None``."""
+    try:
+        return int(TensorDict.load_memmap(path).batch_size[0])
+    except (OSError, RuntimeError, ValueError, KeyError, IndexError, TypeError):
+        return None
 
 
 def _candidates(run_dir: Path) -> list[Path]:

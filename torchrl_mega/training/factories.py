@@ -291,7 +291,13 @@ def replay_capacity(cfg: DictConfig) -> int:
     """``train.buffer_size``, or (null) room for the whole run: the paper's buffer is unbounded."""
     if cfg.train.buffer_size:
         return int(cfg.train.buffer_size)
-    return int(cfg.train.total_steps + cfg.env.max_episode_steps * cfg.train.num_envs)
+    return whole_run_capacity(cfg)
+
+
+def whole_run_capacity(cfg: DictConfig | dict) -> int:
+    """Room for every transition of a run of ``train.total_steps`` (and the envs' last episodes)."""
+    train, env = cfg["train"], cfg["env"]
+    return int(train["total_steps"] + env["max_episode_steps"] * train["num_envs"])
 
 
 def make_replay(cfg: DictConfig, relabeler: RFAABSampler) -> TensorDictReplayBuffer:

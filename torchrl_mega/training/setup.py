@@ -17,7 +17,12 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_mega.agent import GoalConditionedAgent
 from torchrl_mega.config import structure_config
 from torchrl_mega.training.checkpoint import find_checkpoint
-from torchrl_mega.training.factories import ConfigError, replay_capacity, validate_config
+from torchrl_mega.training.factories import (
+    ConfigError,
+    replay_capacity,
+    validate_config,
+    whole_run_capacity,
+)
 from torchrl_mega.training.guard import holds_checkpoint, requeued, run_dir_problem
 from torchrl_mega.training.progress import RunProgress
 
@@ -134,6 +139,10 @@ def resume_config(
         )
     for key, value in changes.items():
         OmegaConf.update(saved, key, value, force_add=True)
+    if saved.train.buffer_size == whole_run_capacity(
+        state["config"]
+    ):  # a buffer that holds the whole run ...
+        saved.train.buffer_size = max(whole_run_capacity(saved), saved.train.buffer_size)  # ... still does
     validate_config(saved)
     saved.resume = str(run_dir)
 
