@@ -8,7 +8,24 @@ python train.py resume=outputs/2026-12-14/20-00-00  # continue a stopped run (RE
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
+
+
+def _stopped_at_start(signum: int, frame: object) -> None:
+    """Ctrl-C before the run is built (imports, composing the config, building it): one line, not a traceback
+    (nothing is written before then; a resumed run's checkpoint is untouched)."""
+    resume = "resume=" in " ".join(sys.argv)
+    what = "resumed; its checkpoint is unchanged" if resume else "started; nothing to resume"
+    os.write(2, f"stopped before training {what}\n".encode())
+    os._exit(128 + signum)
+
+
+if __name__ == "__main__":  # (until RunGuard takes SIGINT over; before the imports, which take seconds)
+    signal.signal(signal.SIGINT, _stopped_at_start)
+
+# ruff: noqa: E402
 from pathlib import Path
 
 import hydra
@@ -53,7 +70,9 @@ from torchrl_mega.training import (
     setup_run,
     training_state,
 )
+from torchrl_mega.training.checkpoint import CheckpointWriteError
 from torchrl_mega.training.cli import exit_on_bad_overrides
+from torchrl_mega.training.guard import disk_error_advice, is_disk_error, quiet_file_logging
 
 CONF_DIR = Path(__file__).parent / "conf"
 
@@ -181,6 +200,7 @@ def train(
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
+    quiet_file_logging()  # a full disk: train.log drops records (the console has them) instead of tracebacks
     try:
         cfg, run_dir, resume_from = setup_run(cfg, run_dir, list(hydra_cfg.overrides.task))
         with RunGuard(run_dir) as guard:  # one process per run directory; SIGINT / SIGTERM stop cleanly
@@ -195,11 +215,23 @@ def main(cfg: DictConfig) -> float:
     except (NonFiniteLossError, NonFiniteError) as err:
         print(f"error: {err}; {divergence_advice(run_dir, cfg.agent.lr)}", file=sys.stderr)
         sys.exit(3)
+    except CheckpointWriteError as err:  # a full disk at a save: the last good checkpoint is kept
+        _exit_on_disk_error(str(err))
     except (ConfigError, UnknownEnvError, MissingCheckpointError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+    except OSError as err:  # a full or read-only disk between saves (the logs)
+        if not is_disk_error(err):
+            raise
+        _exit_on_disk_error(disk_error_advice(run_dir, err))
     # what a sweeper (e.g. Optuna) optimises: train.objective is test_success, best_ or mean_test_success
     return summary[cfg.train.objective]
+
+
+def _exit_on_disk_error(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os._exit(1)  # not sys.exit: the logs' file objects would fail again at exit, each with a traceback
 
 
 if __name__ == "__main__":

@@ -151,7 +151,7 @@ def save_checkpoint(
         for path in _garbage(root):
             _remove_tree(path)
     except OSError as err:
-        raise _write_error(root, root, err) from err
+        raise _write_error(root, root, err, _free(run_dir)) from err
     _ensure_space(run_dir, len(payload) + _replay_nbytes(replay))
 
     number = _next_number(root)
@@ -169,8 +169,9 @@ def save_checkpoint(
         _rename(partial, final)  # the commit
         _fsync(root)
     except (OSError, RuntimeError) as err:  # torch reports failed writes as RuntimeError
+        free = _free(run_dir)  # (before the partial files are removed)
         _remove_tree(partial)
-        raise _write_error(root, final, err) from err
+        raise _write_error(root, final, err, free) from err
     try:
         _write_pointer(run_dir, final)
         _fsync(run_dir)
@@ -180,12 +181,18 @@ def save_checkpoint(
     return final
 
 
-def _write_error(root: Path, path: Path, err: BaseException) -> CheckpointWriteError:
-    kept = _newest_committed(root)
-    return CheckpointWriteError(
-        f"checkpoint {path} could not be written ({_one_line(err)}); "
-        + (f"the last good checkpoint {kept} is kept" if kept else "there is no earlier checkpoint")
-    )
+def _write_error(root: Path, path: Path, err: BaseException, free: int | None = None) -> CheckpointWriteError:
+    reason = _one_line(err)
+    if not (isinstance(err, OSError) and err.strerror) and free is not None and free < SPACE_SLACK:
+        reason = f"no space left on device: {_mib(free)} free"  # torch's writers say "iostream error"
+    return CheckpointWriteError(f"checkpoint {path} could not be written ({reason}); " + _kept(root))
+
+
+def _free(path: Path) -> int | None:
+    try:
+        return shutil.disk_usage(path).free
+    except OSError:
+        return None
 
 
 def _replay_nbytes(replay: TensorDictReplayBuffer | None) -> int:
@@ -201,7 +208,8 @@ def _replay_nbytes(replay: TensorDictReplayBuffer | None) -> int:
 
 
 def _ensure_space(run_dir: Path, nbytes: int) -> None:
-    """Raises :class:`CheckpointWriteError` unless ``nbytes`` fit on the disk (dropping fallbacks if needed).
+    """Raises :class:`CheckpointWriteError` unless ``nbytes`` fit on the disk, deleting fallback checkpoints
+    (oldest first) only when that makes them fit: the newest checkpoint is never touched.
 
     A memory-mapped write past a full disk ends the process with SIGBUS, so the check comes before writing.
     """
@@ -210,17 +218,34 @@ def _ensure_space(run_dir: Path, nbytes: int) -> None:
     if free >= need:
         return
     root = run_dir / CHECKPOINTS_DIR
-    fallbacks = _committed(root)[1:]
-    for path in reversed(fallbacks):  # oldest first; the newest checkpoint is never touched
+    fallbacks = list(reversed(_committed(root)[1:]))  # oldest first
+    sizes = [_disk_size(path) for path in fallbacks]
+    if free + sum(sizes) < need:  # deleting them all would not make room: keep them
+        raise CheckpointWriteError(
+            f"checkpoint needs {_mib(need)} but {run_dir} has {_mib(free)} free (no space left on device); "
+            + _kept(root)
+        )
+    for path, size in zip(fallbacks, sizes, strict=True):
         log.warning("%s: removing the older checkpoint %s to make room for the new one", run_dir, path.name)
         _remove(path, root)
-        free = shutil.disk_usage(run_dir).free
+        free += size
         if free >= need:
             return
-    kept = _newest_committed(root)
-    raise CheckpointWriteError(
-        f"checkpoint needs {_mib(need)} but {run_dir} has {_mib(free)} free: free some disk space and resume "
-        + (f"(the last good checkpoint {kept} is kept)" if kept else "(there is no earlier checkpoint)")
+
+
+def _disk_size(path: Path) -> int:
+    """The bytes a directory's files take on the disk (their blocks)."""
+    return sum(p.lstat().st_blocks * 512 for p in path.rglob("*") if p.is_file() and not p.is_symlink())
+
+
+def _kept(root: Path) -> str:
+    """What is left and how to go on, after a save that could not be written."""
+    kept, run_dir = _newest_committed(root), root.parent
+    if kept is None:
+        return "there is no earlier checkpoint: free some space and start the run again"
+    return (
+        f"the last good checkpoint {kept} is kept: free some space, then continue with: "
+        f"python train.py resume={run_dir}"
     )
 
 

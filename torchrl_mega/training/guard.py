@@ -3,8 +3,11 @@ diverged weights acted on or saved."""
 
 from __future__ import annotations
 
+import errno
+import logging
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable
 from itertools import chain
@@ -197,6 +200,53 @@ def run_dir_problem(run_dir: Path, *, fresh: bool) -> str | None:
             "or give a new run another hydra.run.dir"
         )
     return None
+
+
+# -- the disk: full, read-only, failing ----------------------------------------------------------------------
+# what a write into the run directory can fail with that no code change fixes, and what to do about it
+DISK_ERRORS = {
+    errno.ENOSPC: "free some space",
+    errno.EDQUOT: "free some space",
+    errno.EFBIG: "free some space",
+    errno.EROFS: "make it writable again",
+    errno.EACCES: "make it writable again",
+    errno.EPERM: "make it writable again",
+    errno.EIO: "check the disk",
+}
+
+
+def is_disk_error(err: BaseException) -> bool:
+    """Whether ``err`` is a write the disk refused (full, read-only, failing), not a bug."""
+    return isinstance(err, OSError) and err.errno in DISK_ERRORS
+
+
+def disk_error_advice(run_dir: Path, err: OSError) -> str:
+    """One line for a run a disk error stopped: what happened, the checkpoint that is kept, how to go on."""
+    where = err.filename or f"into {run_dir}"  # (a failed flush names no file)
+    what = f"cannot write {where}: {err.strerror or os.strerror(err.errno)}"
+    fix = DISK_ERRORS.get(err.errno, "fix the disk")
+    try:
+        path = find_checkpoint(run_dir)
+        step = torch.load(path / "state.pt", weights_only=False, map_location="cpu")["progress"]["env_steps"]
+    except (MissingCheckpointError, OSError, RuntimeError, KeyError):
+        return f"{what}; no checkpoint was written yet: {fix} and start the run again"
+    return (
+        f"{what}; the last good checkpoint {path} (env step {step}) is kept: {fix}, then continue with: "
+        f"python train.py resume={run_dir}"
+    )
+
+
+def quiet_file_logging(logger: logging.Logger | None = None) -> None:
+    """Makes the file handlers of ``logger`` (the root logger: Hydra's ``train.log``) drop a record the disk
+    refuses instead of printing a traceback for it (the console handlers still show it)."""
+    for handler in (logger or logging.getLogger()).handlers:
+        if isinstance(handler, logging.FileHandler):
+            handler.handleError = _drop_on_disk_error.__get__(handler)  # type: ignore[method-assign]
+
+
+def _drop_on_disk_error(handler: logging.Handler, record: logging.LogRecord) -> None:
+    if not is_disk_error(sys.exc_info()[1]):
+        logging.Handler.handleError(handler, record)
 
 
 # -- divergence ----------------------------------------------------------------------------------------------

@@ -170,6 +170,8 @@ def truncate_scalar_logs(log_dir: str | Path, step: int) -> int:
     """
     dropped = 0
     for path in sorted(Path(log_dir, "scalars").glob("*.csv")):
+        if not path.is_file():  # (not a regular file: nothing to truncate)
+            continue
         lines = path.read_text().splitlines(keepends=True)
         kept = [line for line in lines if _row_step(line) is not None and _row_step(line) <= step]
         if len(kept) == len(lines):
