@@ -176,7 +176,7 @@ def test_run_directory_turned_read_only_is_one_line(finished, tmp_path):
     assert proc.returncode == 1, proc.stderr[-3000:]
     line = _only_error_line(proc.stderr)
     assert line.startswith(f"error: cannot write {run_dir}/logs/scalars/") and line.endswith(
-        f".csv: Read-only file system; the last good checkpoint {newest} (env step 200) is kept: make it writable again, then "
-        f"continue with: python train.py resume={run_dir}"
+        f".csv: Read-only file system; the last good checkpoint {newest} (env step 200) is kept: make it "
+        f"writable again, then continue with: python train.py resume={run_dir}"
     )
     assert errno.EROFS == 30
