@@ -24,6 +24,7 @@ from torchrl_mega.training import (
     save_checkpoint,
     training_state,
 )
+from torchrl_mega.training import checkpoint as ckpt
 from torchrl_mega.training.checkpoint import rng_state
 
 from .conftest import CONF, build
@@ -205,7 +206,7 @@ def test_no_room_for_a_checkpoint_is_a_one_line_error_that_keeps_the_previous(tm
     with pytest.raises(MissingCheckpointError) as err:
         save_step(tmp_path, 2)
     message = one_line(err)
-    assert "free some disk space" in message and "000003 is kept" in message
+    assert "free some space" in message and "000003 is kept" in message
     assert [p.name for p in (tmp_path / "checkpoints").iterdir()] == ["000003"]
     assert loaded(tmp_path)[0] == 1
 
@@ -214,10 +215,11 @@ def test_short_of_room_the_older_fallback_goes_first(tmp_path, monkeypatch, capl
     save_step(tmp_path, 1)
     save_step(tmp_path, 2)
     older, real = tmp_path / "checkpoints" / "000003", shutil.disk_usage
-    # room for the new checkpoint only once the older fallback is gone
+    # room for the new checkpoint only once the older fallback (big, as far as the check knows) is gone
     monkeypatch.setattr(
         shutil, "disk_usage", lambda p: real(p)._replace(free=0) if older.exists() else real(p)
     )
+    monkeypatch.setattr(ckpt, "_disk_size", lambda p: real(p).free)
     save_step(tmp_path, 3)
     assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["000004", "000005"]
     assert "removing the older checkpoint 000003 to make room" in caplog.text

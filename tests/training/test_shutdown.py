@@ -190,3 +190,27 @@ def test_second_signal_stops_at_once(tmp_path):
     )
     assert proc.returncode == 128 + signal.SIGTERM and "not reached" not in proc.stdout
     assert "error: second SIGTERM: stopped at once; the last complete checkpoint is kept" in proc.stderr
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="reads /proc/<pid>/maps")
+@pytest.mark.parametrize("resume", [False, True])
+def test_ctrl_c_during_start_up_is_one_line(tmp_path, resume):
+    # SIGINT while train.py is still importing torch, before the run is built: no KeyboardInterrupt traceback
+    args = [f"resume={tmp_path}/none"] if resume else [*ARGS, f"hydra.run.dir={tmp_path}/run"]
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "train.py"), *args],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
+    maps = Path(f"/proc/{proc.pid}/maps")
+    deadline = time.time() + 60
+    while proc.poll() is None and "libtorch" not in maps.read_text() and time.time() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    what = "resumed; its checkpoint is unchanged" if resume else "started; nothing to resume"
+    assert proc.returncode == 128 + signal.SIGINT and stderr == f"stopped before training {what}\n"
+    assert not (tmp_path / "run").exists()
