@@ -72,7 +72,7 @@ def test_command_line_keys_and_types_are_one_line_errors(argv, message):
         ["selector=omega", "selector.bias=-2"],
         ["selector.bias=-2"],  # a preset may choose omega: left to Hydra, which knows
         ["agent=td3", "agent.policy_noise=0.2"],
-        ["+env.kwargs.continuing_task=true"],  # free-form: the env constructor's arguments
+        ["env=point_maze_umaze", "+env.kwargs.continuing_task=true"],  # free-form: the env's arguments
         ["search.real=1"],
         ["logger=wandb", "logger.wandb_kwargs.mode=offline"],
         ["-m", "seed=0,1", "selector=mega,omega", "selector.num_candidates=5"],
@@ -112,3 +112,63 @@ def test_types_are_enforced_when_hydra_composes():
     with pytest.raises(ConfigCompositionException):
         _compose("train.batch_size=abc")
     assert OmegaConf.get_type(_compose().train.total_steps) is int
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["selector=mega", "selector.cutoff_window=0"], "selector.cutoff_window=0: must be an integer >= 1"),
+        (["selector.cutoff_window=0"], "selector.cutoff_window=0: must be an integer >= 1"),
+        (["density=flow", "density.num_transforms=0"], "density.num_transforms=0: must be an integer >= 1"),
+        (
+            ["selector=mega", "selector.num_candidates=0"],
+            "selector.num_candidates=0: must be an integer >= 1",
+        ),
+        (["selector=omega", "selector.kl_samples=-1"], "selector.kl_samples=-1: must be an integer >= 1"),
+        (["selector=mega", "density.bandwidth=0"], "density.bandwidth=0.0: must be a number > 0"),
+        (["density=rnd", "density.lr=-1"], "density.lr=-1.0: must be a number > 0"),
+        (["density=flow", "density.hidden_features=[0]"], "density.hidden_features=[0]: must be a list of"),
+        (["selector=goaldisc", "selector.history=0"], "selector.history=0: must be an integer >= 1"),
+        (["selector=mega", "selector.cutoff_raise_at=0.9"], "selector.cutoff_raise_at=0.9: must be below"),
+        (["env=pointmaze", "env.eval_success=all"], "env.eval_success='all': choose one of final, any"),
+        (["env.go_explore=-1"], "env.go_explore=-1.0: must be a number >= 0"),
+        (["-m", "seed=0,1", "train.batch_size=32,0"], "train.batch_size=0: must be an integer >= 1"),
+        (
+            ["-m", "selector=mega,glob(om*)", "selector.num_candidates=0"],
+            "selector.num_candidates=0: must be",
+        ),
+        (["+experiment=cpu_pointmaze", "train.total_steps=10"], "train.total_steps=10 is less than one"),
+        (["agent.lr=0", "resume=/somewhere"], "agent.lr=0.0: must be a number > 0"),  # a resume's change
+        (["device=tpu"], "device=tpu: not a torch device: use device=cpu or device=cuda"),
+        (["env=pointmaze", "+env.kwargs.foo=1"], "env.kwargs.foo: not an option of the batched PointMaze"),
+        (["env=pointmaze", "env.batched=false", "+env.kwargs.foo=1"], "env.kwargs.foo: not an argument of"),
+        (["+env.kwargs.foo=1"], "env.kwargs.foo: FetchReach-v4 does not take it"),
+    ],
+)
+def test_ranges_devices_and_env_arguments_are_checked_before_hydra(argv, message):
+    error = check_overrides(argv, CONF)
+    assert error is not None and error.startswith(message) and "\n" not in error, error
+
+
+def test_valid_group_settings_and_env_arguments_pass_before_hydra():
+    assert check_overrides(["env=point_maze_umaze", "+env.kwargs.continuing_task=true"], CONF) is None
+    assert check_overrides(["-m", "selector=env,mega,omega", "density=kde,flow,rnd"], CONF) is None
+    assert check_overrides(["selector=entropy_gain", "selector.bandwidth=null"], CONF) is None
+
+
+@pytest.mark.parametrize(
+    "arg,message",
+    [
+        ("selector.cutoff_window=0", "error: selector.cutoff_window=0: must be an integer >= 1"),
+        ("device=tpu", "error: device=tpu: not a torch device: use device=cpu or device=cuda"),
+    ],
+)
+def test_train_py_refuses_before_hydra_writes_the_run_directory(tmp_path, arg, message):
+    from tests.training.test_train import run
+
+    proc = run(
+        ["env=pointmaze", "selector=mega", arg, f"hydra.run.dir={tmp_path}/run"], tmp_path, check=False
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert [line for line in proc.stderr.splitlines() if line.startswith("error:")] == [message]
+    assert not (tmp_path / "run" / ".hydra").exists() and not (tmp_path / "run" / "train.log").exists()

@@ -29,6 +29,7 @@ from omegaconf.errors import OmegaConfBaseException
 from torchrl_mega import config as schemas
 from torchrl_mega.replay import RFAABRatios
 from torchrl_mega.training.checkpoint import MissingCheckpointError, find_checkpoint
+from torchrl_mega.training.factories import device_problem, number_problem
 from torchrl_mega.training.guard import run_dir_problem
 
 # Hydra plugins some configs need, and the extra that installs them
@@ -94,7 +95,64 @@ def check_overrides(argv: Sequence[str], conf_dir: str | Path) -> str | None:
                     find_checkpoint(value)
                 except MissingCheckpointError as err:
                     return str(err)
-    return _check_run_dir(parsed, multirun=any(arg in _MULTIRUN for arg in argv))
+    multirun = any(arg in _MULTIRUN for arg in argv)
+    if message := _check_run_dir(parsed, multirun=multirun):
+        return message
+    if not any(o.key_or_group == "resume" for o in parsed):  # (a resume's config is its checkpoint's)
+        return _check_composed(parsed, conf_dir)
+    return None
+
+
+def _check_composed(overrides: list[Override], conf_dir: Path) -> str | None:
+    """The whole config each job would run, composed as Hydra will, through :func:`validate_config` (every
+    range, the device, the env's arguments): one composition for the first value of every sweep, and one
+    more for each further value of a sweep. Hydra's own errors are left to Hydra."""
+    from torchrl_mega.training.factories import ConfigError, make_reward_fn, validate_config
+    from torchrl_mega.training.setup import compose_config
+
+    conf_options = {
+        p.name: sorted(q.stem for q in p.glob("*.yaml")) for p in conf_dir.iterdir() if p.is_dir()
+    }
+    base, sweeps = [], []
+    for override in overrides:
+        if override.is_hydra_override() or override.key_or_group == "hydra":
+            continue
+        values = _sweep_values(override, conf_options.get(override.key_or_group, []))
+        if values is None:
+            base.append(override.input_line)
+        elif values:  # (an interval is the sweeper's to sample: the default stands)
+            base.append(values[0])
+            sweeps.append((len(base) - 1, values[1:]))
+    jobs = [base] + [base[:i] + [value] + base[i + 1 :] for i, values in sweeps for value in values]
+    for job in jobs:
+        try:
+            cfg = compose_config(*job, conf_dir=conf_dir)
+        except Exception:  # noqa: BLE001 - Hydra reports what it cannot compose, in its own words
+            return None
+        try:
+            validate_config(cfg)
+            if cfg.env.kwargs and not cfg.env.batched:  # an env taking **kwargs: does one accept them?
+                make_reward_fn(cfg)
+        except ConfigError as err:
+            return str(err)
+        except Exception:  # noqa: BLE001 - e.g. an env that does not build here: train.py reports it
+            return None
+    return None
+
+
+def _sweep_values(override: Override, options: list[str]) -> list[str] | None:
+    """Each value of a sweep as an override (``key=value``), or ``None`` for an override that is no sweep."""
+    if not override.is_sweep_override():
+        return None
+    value = override.value()
+    if isinstance(value, Glob):
+        items = value.filter(options)
+    else:
+        try:
+            items = list(override.sweep_string_iterator())
+        except Exception:  # noqa: BLE001 - an interval: sampled by the sweeper
+            return []
+    return [f"{override.get_key_element()}={item}" for item in items]
 
 
 def _schema_field(key: str, choices: dict[str, list[str]]) -> tuple[type | None, str, str | None]:
@@ -155,6 +213,9 @@ def _check_setting(override: Override, choices: dict[str, list[str]]) -> str | N
                 reason += f": write {key}={int(item)}"
             text = override.input_line.split("=", 1)[1] if len(items) == 1 else _show(item)
             return f"{key}={text}: {reason}"
+        # a range or a device, each value of a sweep (a resume's changes included)
+        if message := number_problem(key, node[name]) or (key == "device" and device_problem(str(item))):
+            return message
     return None
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -39,8 +41,16 @@ def _env_kwargs(cfg: DictConfig) -> dict[str, Any]:
 
 
 def make_reward_fn(cfg: DictConfig) -> GoalEnvReward:
-    """The env's vectorised ``compute_reward`` as a torch function."""
-    return GoalEnvReward(cfg.env.id, offset=cfg.env.reward_offset, **_env_kwargs(cfg))
+    """The env's vectorised ``compute_reward`` as a torch function (made first: an ``env.kwargs`` entry
+    the env refuses is a :class:`ConfigError` here)."""
+    kwargs = _env_kwargs(cfg)
+    try:
+        return GoalEnvReward(cfg.env.id, offset=cfg.env.reward_offset, **kwargs)
+    except TypeError as err:
+        refused = [name for name in kwargs if repr(name) in str(err)]
+        if not refused:
+            raise
+        raise ConfigError(f"env.kwargs.{refused[0]}: {cfg.env.id} does not take it ({err})") from None
 
 
 def _env_factory(cfg: DictConfig) -> Callable[[], EnvBase]:
@@ -205,75 +215,201 @@ def make_relabeler(cfg: DictConfig, reward_fn) -> RFAABSampler:
 
 
 # Numeric settings: key -> (integer?, the range in words, the range). Keys a config lacks (e.g. TD3's noise
-# under agent=ddpg) are skipped; those of _NULLABLE may be null.
+# under agent=ddpg, OMEGA's bias under selector=mega) are skipped; those of _NULLABLE may be null.
+_POSITIVE_INT = (True, ">= 1", lambda v: v >= 1)
+_NATURAL = (True, ">= 0", lambda v: v >= 0)
+_POSITIVE = (False, "> 0", lambda v: 0 < v < math.inf)
+_NON_NEGATIVE = (False, ">= 0", lambda v: 0 <= v < math.inf)
+_FINITE = (False, "finite", lambda v: math.isfinite(v))
+_FRACTION = (False, "in [0, 1]", lambda v: 0 <= v <= 1)
 _NUMBERS: dict[str, tuple[bool, str, Callable[[float], bool]]] = {
     "seed": (True, "in [0, 2^32)", lambda v: 0 <= v < 2**32),  # NumPy's seed range
-    "torch_threads": (True, ">= 1", lambda v: v >= 1),
-    "env.max_episode_steps": (True, ">= 1", lambda v: v >= 1),
-    "train.total_steps": (True, ">= 1", lambda v: v >= 1),
-    "train.num_envs": (True, ">= 1", lambda v: v >= 1),
-    "train.steps_per_batch": (True, ">= 1", lambda v: v >= 1),
-    "train.optimize_every": (True, ">= 1", lambda v: v >= 1),
-    "train.batch_size": (True, ">= 1", lambda v: v >= 1),
-    "train.min_buffer": (True, ">= 0", lambda v: v >= 0),
-    "train.random_steps": (True, ">= 0", lambda v: v >= 0),
-    "train.relabel_warmup_steps": (True, ">= 0", lambda v: v >= 0),
-    "train.buffer_size": (True, ">= 1", lambda v: v >= 1),
+    "torch_threads": _POSITIVE_INT,
+    "env.max_episode_steps": _POSITIVE_INT,
+    "env.reward_offset": _FINITE,
+    "env.go_explore": _NON_NEGATIVE,
+    "train.total_steps": _POSITIVE_INT,
+    "train.num_envs": _POSITIVE_INT,
+    "train.steps_per_batch": _POSITIVE_INT,
+    "train.optimize_every": _POSITIVE_INT,
+    "train.batch_size": _POSITIVE_INT,
+    "train.min_buffer": _NATURAL,
+    "train.random_steps": _NATURAL,
+    "train.relabel_warmup_steps": _NATURAL,
+    "train.buffer_size": _POSITIVE_INT,
     "train.eval_every": (True, ">= 0 (0: only the final evaluation)", lambda v: v >= 0),
-    "train.eval_episodes": (True, ">= 1", lambda v: v >= 1),
-    "train.eval_envs": (True, ">= 1", lambda v: v >= 1),
+    "train.eval_episodes": _POSITIVE_INT,
+    "train.eval_envs": _POSITIVE_INT,
     "train.log_every": (True, ">= 0 (0: never)", lambda v: v >= 0),
     "train.checkpoint_every": (True, ">= 0 (0: only the final checkpoint)", lambda v: v >= 0),
-    "agent.lr": (False, "> 0", lambda v: 0 < v < math.inf),
+    "agent.lr": _POSITIVE,
     "agent.gamma": (False, "in [0, 1)", lambda v: 0 <= v < 1),
     "agent.tau": (False, "in (0, 1]", lambda v: 0 < v <= 1),
-    "agent.grad_clip": (False, "> 0", lambda v: 0 < v < math.inf),
-    "agent.action_l2": (False, ">= 0", lambda v: 0 <= v < math.inf),
-    "agent.action_noise": (False, ">= 0", lambda v: 0 <= v < math.inf),
-    "agent.epsilon": (False, "in [0, 1]", lambda v: 0 <= v <= 1),
-    "agent.target_update_every": (True, ">= 1", lambda v: v >= 1),
-    "agent.policy_delay": (True, ">= 1", lambda v: v >= 1),
-    "agent.policy_noise": (False, ">= 0", lambda v: 0 <= v < math.inf),
-    "agent.noise_clip": (False, ">= 0", lambda v: 0 <= v < math.inf),
-    "agent.norm_eps": (False, ">= 0", lambda v: 0 <= v < math.inf),
-    "agent.norm_std_min": (False, ">= 0", lambda v: 0 <= v < math.inf),
+    "agent.grad_clip": _POSITIVE,
+    "agent.action_l2": _NON_NEGATIVE,
+    "agent.action_noise": _NON_NEGATIVE,
+    "agent.epsilon": _FRACTION,
+    "agent.target_update_every": _POSITIVE_INT,
+    "agent.policy_delay": _POSITIVE_INT,
+    "agent.policy_noise": _NON_NEGATIVE,
+    "agent.noise_clip": _NON_NEGATIVE,
+    "agent.norm_eps": _NON_NEGATIVE,
+    "agent.norm_std_min": _NON_NEGATIVE,
+    "selector.num_candidates": _POSITIVE_INT,
+    "selector.cutoff_start": _FINITE,
+    "selector.cutoff_window": _POSITIVE_INT,
+    "selector.cutoff_lower_at": _FRACTION,
+    "selector.cutoff_raise_at": _FRACTION,
+    "selector.cutoff_step": _NON_NEGATIVE,
+    "selector.bias": _FINITE,
+    "selector.kl_every": _POSITIVE_INT,
+    "selector.kl_samples": _POSITIVE_INT,
+    "selector.train_every": _POSITIVE_INT,
+    "selector.batch_size": _POSITIVE_INT,
+    "selector.history": _POSITIVE_INT,
+    "selector.train_steps": _POSITIVE_INT,
+    "selector.lr": _POSITIVE,
+    "selector.num_achieved": _POSITIVE_INT,
+    "selector.conditional_fit_every": _POSITIVE_INT,
+    "selector.conditional_samples": _POSITIVE_INT,
+    "selector.bandwidth": _POSITIVE,
+    "density.fit_every": _POSITIVE_INT,
+    "density.fit_samples": _POSITIVE_INT,
+    "density.entropy_every": (True, ">= 0 (0: never)", lambda v: v >= 0),
+    "density.entropy_samples": _POSITIVE_INT,
+    "density.bandwidth": _POSITIVE,
+    "density.num_transforms": _POSITIVE_INT,
+    "density.out_features": _POSITIVE_INT,
+    "density.lr": _POSITIVE,
+    "density.weight_decay": _NON_NEGATIVE,
 }
-_NULLABLE = ("torch_threads", "train.buffer_size", "agent.grad_clip")
+_NULLABLE = (
+    "torch_threads",
+    "train.buffer_size",
+    "agent.grad_clip",
+    "env.reward_offset",
+    "selector.conditional_fit_every",
+    "selector.bandwidth",
+)
+# lists of layer widths
+_WIDTHS = ("agent.hidden", "selector.hidden", "density.hidden_features")
+# settings that name one of a few choices (null: the default, where allowed)
+_CHOICES = {
+    "density.kernel": ("gaussian", "exponential"),
+    "selector.kernel": (None, "gaussian", "exponential"),
+    "env.eval_success": ("final", "any"),
+    "agent.compile_mode": (None, "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs"),
+}
 # what train.py can return to a sweeper (its run summary's keys)
 OBJECTIVES = ("test_success", "best_test_success", "mean_test_success")
 _ABSENT = object()
 
 
+def number_problem(key: str, value: Any) -> str | None:
+    """Why ``value`` is out of range for the numeric setting ``key`` (one line naming it), else ``None``."""
+    if key not in _NUMBERS or (value is None and key in _NULLABLE):
+        return None
+    integer, words, within = _NUMBERS[key]
+    number = isinstance(value, int) if integer else isinstance(value, int | float)
+    if isinstance(value, bool) or not number or not within(value):  # (NaN fails every range)
+        null = " or null" if key in _NULLABLE else ""
+        return f"{key}={value!r}: must be {'an integer' if integer else 'a number'} {words}{null}"
+    return None
+
+
+def device_problem(device: str) -> str | None:
+    """Why this machine cannot run on ``device`` (one line naming the setting), else ``None``."""
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError):
+        return f"device={device}: not a torch device: use device=cpu or device=cuda"
+    if parsed.type == "cuda" and not torch.cuda.is_available():
+        return f"device={device} but no CUDA device is visible: use device=cpu"
+    if parsed.type == "cuda" and parsed.index is not None and parsed.index >= torch.cuda.device_count():
+        return f"device={device}: this machine has {torch.cuda.device_count()} CUDA devices"
+    if parsed.type == "mps" and not torch.backends.mps.is_available():
+        return f"device={device} but MPS is not available: use device=cpu"
+    if parsed.type not in ("cpu", "cuda", "mps"):
+        return f"device={device}: runs use device=cpu, cuda or mps"
+    return None
+
+
+def env_kwargs_problem(cfg: DictConfig) -> str | None:
+    """An ``env.kwargs`` entry the env's constructor does not take (one line), else ``None``; envs whose
+    constructor takes any keyword are not checked."""
+    kwargs = _env_kwargs(cfg)
+    if not kwargs:
+        return None
+    if cfg.env.batched:
+        from torchrl_mega.envs.pointmaze_torchrl import BatchedPointMazeEnv
+
+        unknown = sorted(set(kwargs) - set(BatchedPointMazeEnv.KWARGS))
+        if unknown:
+            return (
+                f"env.kwargs.{unknown[0]}: not an option of the batched PointMaze "
+                f"({', '.join(BatchedPointMazeEnv.KWARGS)}); set env.batched=false for the gymnasium env"
+            )
+        return None
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    try:
+        spec = gym.spec(cfg.env.id)
+        creator = spec.entry_point if callable(spec.entry_point) else load_env_creator(spec.entry_point)
+        parameters = inspect.signature(creator).parameters
+    except Exception:  # an unknown id, an entry point that does not import: make_env reports it
+        return None
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return None
+    known = [name for name, p in parameters.items() if p.kind is not inspect.Parameter.VAR_POSITIONAL]
+    for name in kwargs:
+        if name not in known:
+            return (
+                f"env.kwargs.{name}: not an argument of {cfg.env.id} (it takes {', '.join(known) or 'none'})"
+            )
+    return None
+
+
 def validate_config(cfg: DictConfig) -> None:
     """Checks every key against the schemas (:func:`torchrl_mega.config.check_config`: Hydra's ``+key=``
-    adds keys even to typed configs), the range of every numeric setting, the network widths and the
-    objective, and that the budget stores an episode per training env; raises a one-line
-    :class:`ConfigError` naming the first bad value. (Types are the schemas' to enforce, when Hydra
-    composes the config.)
+    adds keys even to typed configs), the range of every numeric setting, the layer widths, the named
+    choices, the device, the env's keyword arguments and the objective, and that the budget stores an
+    episode per training env; raises a one-line :class:`ConfigError` naming the first bad value. (Types
+    are the schemas' to enforce, when Hydra composes the config.)
     """
     try:
         check_config(cfg)
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    for key, (integer, words, within) in _NUMBERS.items():
+    for key in _NUMBERS:
         value = OmegaConf.select(cfg, key, default=_ABSENT)
-        if value is _ABSENT or (value is None and key in _NULLABLE):
+        if value is not _ABSENT and (problem := number_problem(key, value)):
+            raise ConfigError(problem)
+    for key in _WIDTHS:
+        node = OmegaConf.select(cfg, key, default=_ABSENT)
+        if node is _ABSENT:
             continue
-        number = isinstance(value, int) if integer else isinstance(value, int | float)
-        if isinstance(value, bool) or not number or not within(value):  # (NaN fails every range)
-            null = " or null" if key in _NULLABLE else ""
+        widths = OmegaConf.to_container(node) if OmegaConf.is_list(node) else None
+        if not widths or not all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths):
             raise ConfigError(
-                f"{key}={value!r}: must be {'an integer' if integer else 'a number'} {words}{null}"
+                f"{key}={widths or node!r}: must be a list of layer widths >= 1, e.g. [256,256]"
             )
-    hidden = cfg.agent.hidden
-    widths = OmegaConf.to_container(hidden) if OmegaConf.is_list(hidden) else None
-    if not widths or not all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths):
+    for key, choices in _CHOICES.items():
+        value = OmegaConf.select(cfg, key, default=_ABSENT)
+        if value is not _ABSENT and value not in choices:
+            shown = ", ".join("null" if c is None else c for c in choices)
+            raise ConfigError(f"{key}={value!r}: choose one of {shown}")
+    selector = cfg.selector
+    lower, upper = selector.get("cutoff_raise_at"), selector.get("cutoff_lower_at")
+    if lower is not None and upper is not None and not lower < upper:
         raise ConfigError(
-            f"agent.hidden={widths or hidden!r}: must be a list of layer widths >= 1, e.g. [256,256]"
+            f"selector.cutoff_raise_at={lower!r}: must be below selector.cutoff_lower_at={upper!r}"
         )
     objective = cfg.train.objective
     if objective not in OBJECTIVES:
         raise ConfigError(f"train.objective={objective!r}: choose one of {', '.join(OBJECTIVES)}")
+    if problem := device_problem(str(cfg.device)) or env_kwargs_problem(cfg):
+        raise ConfigError(problem)
     train, episodes = cfg.train, cfg.train.num_envs * cfg.env.max_episode_steps
     if train.total_steps < episodes:
         raise ConfigError(
