@@ -1,24 +1,33 @@
-"""Kill -9 a short train.py run at random moments, resume it each time, and check what every resume gets.
+"""Kill -9 a short train.py run again and again, resume it each time, and check every resume against an
+uninterrupted run of the same seed.
 
-    python benchmarks/fault_injection.py [--kills 24] [--steps 4000] [--seed 0] [--max-delay 12] \
-        [--workdir DIR] [-- more train.py overrides]
+    python benchmarks/fault_injection.py [--kills 24] [--steps 600] [--seed 0] [--max-delay 3] \
+        [--modes random,checkpoint,rename,fsync,unlink] [--workdir DIR] [-- more train.py overrides]
 
-A tiny PointMaze / MEGA run (``TINY``, a checkpoint every 200 env steps) is started and SIGKILLed; every
-later trial resumes it with ``train.py resume=<run dir>`` and kills that too. Kills alternate between a
-random moment (0 to ``--max-delay`` s after the start: start-up, resume, training, evaluation, a checkpoint)
-and a moment inside a checkpoint save (0 to 120 ms after its ``.partial`` directory appears). After each kill
-the run directory is checked:
+A tiny PointMaze / MEGA run (``TINY``: a checkpoint every 200 env steps, i.e. at episode boundaries) is first
+run once without a fault: the reference. Then the same run is started and killed; every later trial resumes
+it with ``train.py resume=<run dir>`` and kills that too. The kills cycle through ``--modes``:
+
+* ``random``: SIGKILL 0 to ``--max-delay`` s after the process logged its first row, i.e. in training;
+* ``checkpoint``: SIGKILL 0 to 120 ms after a checkpoint's ``.partial`` directory appears (inside the save);
+* ``rename``, ``fsync``, ``unlink``: ``strace -f -e inject=<syscall>:signal=SIGKILL:when=N``, a SIGKILL at
+  the Nth such system call of the process, N drawn from the counts of the reference run (which strace
+  traced): the kill lands exactly at a commit rename, a pointer swap, a sync or a removal.
+
+After each kill the run directory is checked:
 
 * checkpoint: one is found unless none was ever committed, it is the newest committed one, and it is never
   older than the one found after the previous kill;
-* counters, weights, buffer: loaded into train.py's own objects (its factories, ``load_checkpoint``,
-  ``restore_training_state``), they equal what the checkpoint's files hold; and the counters agree with each
-  other: normaliser count == env steps == stored + pending transitions (the buffer holds the whole run);
-* logs: every ``train.log_every`` step up to the checkpoint's is logged, and the rows of its step hold its
-  optimisation-step count and buffer size.
+* counters, weights, buffer: loaded into train.py's own objects, they equal what the checkpoint's files hold,
+  and normaliser count == env steps == stored + pending transitions; the checkpoint's env steps, optimisation
+  steps and episodes equal the reference's at that step (checkpoints fall on episode boundaries, so a resumed
+  run makes exactly the reference's steps);
+* logs: every CSV holds each step once, and up to the checkpoint's step exactly the reference's steps (no
+  duplicate, no gap), with the reference's optimisation-step counts and buffer sizes.
 
-After the last kill the run is resumed to its end without one and checked the same way. A run that finishes
-before its kill is checked too, and the next trial starts a new one. Exits 1 if any check fails.
+A run that ends (finishes or the last trial, which runs to the end without a kill) is compared with the
+reference as a whole: the same counters and, in every CSV, the same steps. The next trial starts a new run.
+Exits 1 if any check fails, 2 if a mode needs strace and it is not installed.
 """
 
 from __future__ import annotations
@@ -27,11 +36,14 @@ import argparse
 import json
 import os
 import random
+import re
+import shutil
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,6 +70,23 @@ TINY = [
 ]
 SAVE_WINDOW = 0.12  # s after a save's .partial directory appears: its writing (~30-100 ms), pointer, pruning
 CHECKS = ("checkpoint", "counters", "weights", "buffer", "logs")
+# the system calls each strace mode counts and kills at (glibc may use either of a pair)
+SYSCALLS = {"rename": ("rename", "renameat", "renameat2"), "fsync": ("fsync", "fdatasync"),
+            "unlink": ("unlink", "unlinkat")}  # fmt: skip
+MODES = ("random", "checkpoint", *SYSCALLS)
+_TRACE_LINE = re.compile(r"^(\d+) +(\w+)\((.*)")
+
+
+@dataclass
+class Reference:
+    """The uninterrupted run: its counters at each checkpoint and at the end, its CSV steps, and how many
+    times its main process made each traced system call."""
+
+    run_dir: Path
+    final: tuple[int, int, int]  # env steps, optimisation steps, episodes at the end
+    rows: dict[str, list[int]]  # CSV name -> its steps
+    values: dict[str, dict[int, float]]  # optim_steps.csv and buffer_size.csv: step -> value
+    syscalls: Counter = field(default_factory=Counter)
 
 
 @dataclass
@@ -72,6 +101,8 @@ class Trial:
     env_steps: int | None = None
     optim_steps: int | None = None
     failures: dict[str, str] = field(default_factory=dict)
+    syscall: str = ""  # strace modes: the call it was killed at
+    n: int = 0
 
     @property
     def ok(self) -> bool:
@@ -79,16 +110,63 @@ class Trial:
 
 
 # -- one trial ----------------------------------------------------------------------------------------------
-def _launch(run_dir: Path, workdir: Path, index: int, fresh: bool, steps: int, overrides: list[str]):
+def _launch(
+    run_dir: Path,
+    workdir: Path,
+    index: int,
+    fresh: bool,
+    steps: int,
+    overrides: list[str],
+    strace: list[str] | None = None,
+):
+    """Starts train.py (under ``strace`` and its arguments, if given); returns ``(process, output file)``."""
     args = [*TINY, f"train.total_steps={steps}", *overrides, f"hydra.run.dir={run_dir}"]
     if not fresh:  # a resume takes the run's own config; its hydra files go elsewhere
         args = [f"resume={run_dir}", f"hydra.run.dir={workdir / 'hydra' / str(index)}", "torch_threads=1"]
     out = open(workdir / "output" / f"{index:03d}.txt", "w")  # noqa: SIM115 - closed by the caller
-    env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": "0"}
-    proc = subprocess.Popen(
-        [sys.executable, str(ROOT / "train.py"), *args], cwd=workdir, env=env, stdout=out, stderr=out
-    )
+    # (no .pyc writes: their renames would count as the run's)
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": "0", "PYTHONDONTWRITEBYTECODE": "1"}
+    env.setdefault("OMP_NUM_THREADS", "1")
+    command = [sys.executable, str(ROOT / "train.py"), *args]
+    proc = subprocess.Popen([*(strace or []), *command], cwd=workdir, env=env, stdout=out, stderr=out)
     return proc, out
+
+
+def _strace(trace: Path, names: tuple[str, ...], inject: int | None = None) -> list[str]:
+    """strace's command line: trace ``names`` into ``trace``, and SIGKILL at the ``inject``-th one. (Not
+    ``--seccomp-bpf``: with it, strace does not count every call for ``when=``.)"""
+    calls = ",".join(names)
+    args = ["strace", "-f", "-qq", "-o", str(trace), "-e", f"trace={calls}"]
+    if inject is not None:
+        args += ["-e", f"inject={calls}:signal=SIGKILL:when={inject}"]
+    return [*args, "--"]
+
+
+def _syscall_counts(trace: Path) -> Counter:
+    """How many times the traced process's main thread (the first pid of the trace) made each call."""
+    counts: Counter = Counter()
+    main = None
+    for line in trace.read_text().splitlines() if trace.exists() else []:
+        match = _TRACE_LINE.match(line)
+        if match is None or "resumed>" in line:
+            continue
+        main = main or match.group(1)
+        if match.group(1) == main:
+            counts[match.group(2)] += 1
+    return counts
+
+
+def _injected(trace: Path, workdir: Path) -> str:
+    """The call strace killed the process at (the main thread's last), as ``name(paths in the work
+    directory)``."""
+    lines = trace.read_text().splitlines() if trace.exists() else []
+    main = next((m.group(1) for line in lines if (m := _TRACE_LINE.match(line))), None)
+    for line in reversed(lines):
+        if (match := _TRACE_LINE.match(line)) and match.group(1) == main and "resumed>" not in line:
+            paths = re.findall(r'"([^"]*)"', match.group(3))
+            shown = [re.sub(r"^run\d+/", "", p.replace(str(workdir) + "/", "")) for p in paths]
+            return f"{match.group(2)}({', '.join(shown) or 'fd'})"
+    return ""
 
 
 def _entries(root: Path) -> set[str]:
@@ -101,10 +179,15 @@ def _entries(root: Path) -> set[str]:
 def _kill(
     proc: subprocess.Popen, root: Path, mode: str, rng: random.Random, max_delay: float, seen: set[str]
 ) -> tuple[float, bool]:
-    """SIGKILLs ``proc`` at the trial's moment; returns ``(s after the start, whether it ended first)``."""
+    """SIGKILLs ``proc`` at the trial's moment (``root``: the run's checkpoints directory); returns
+    ``(s after the start, whether it ended first)``."""
     start = time.monotonic()
-    if mode == "random":
-        deadline = start + rng.uniform(0.0, max_delay)
+    if mode == "random":  # in training: after the process's first log row
+        scalars = root.parent / "logs" / "scalars"
+        first = _latest_row_time(scalars)
+        while proc.poll() is None and _latest_row_time(scalars) <= first:
+            time.sleep(0.005)
+        deadline = time.monotonic() + rng.uniform(0.0, max_delay)
         while time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.005)
     else:  # inside the next save: wait for a .partial directory this trial has not seen yet
@@ -120,6 +203,14 @@ def _kill(
         proc.send_signal(signal.SIGKILL)
     proc.wait()
     return time.monotonic() - start, ended
+
+
+def _latest_row_time(scalars: Path) -> float:
+    """When a CSV under ``scalars`` was last written (0 if none was)."""
+    try:
+        return max((entry.stat().st_mtime for entry in os.scandir(scalars)), default=0.0)
+    except FileNotFoundError:
+        return 0.0
 
 
 def _cut(run_dir: Path, before: set[str], mode: str) -> str:
@@ -159,21 +250,55 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
-def _log_rows(run_dir: Path, name: str) -> dict[int, float]:
-    """``step -> value`` of one CSV scalar (the last row of a step wins; a half-written line is skipped)."""
-    rows: dict[int, float] = {}
+def _log_rows(run_dir: Path, name: str) -> list[tuple[int, float]]:
+    """``(step, value)`` of every complete row of one CSV scalar, in file order (duplicates kept)."""
+    rows = []
     path = run_dir / "logs" / "scalars" / f"{name}.csv"
-    for line in path.read_text().splitlines() if path.exists() else []:
+    text = path.read_text() if path.exists() else ""
+    for line in text.splitlines(keepends=True):
         try:
-            step, value = line.split(",")
-            rows[int(step)] = float(value)
+            step, value = line.rstrip("\n").split(",")
+            rows.append((int(step), float(value)))
         except ValueError:
             continue
     return rows
 
 
-def check(run_dir: Path, trial: Trial, floor: int) -> int:
-    """Fills ``trial`` with the checks of ``run_dir``'s checkpoint; returns its env steps (or ``floor``)."""
+def _all_rows(run_dir: Path) -> dict[str, list[int]]:
+    """CSV name -> its steps, in file order."""
+    scalars = run_dir / "logs" / "scalars"
+    names = sorted(p.stem for p in scalars.glob("*.csv")) if scalars.is_dir() else []
+    return {name: [step for step, _ in _log_rows(run_dir, name)] for name in names}
+
+
+def _compare_rows(run_dir: Path, reference: Reference, upto: int | None) -> str | None:
+    """Every CSV holds each step once; up to ``upto`` (all, for ``None``) exactly the reference's steps."""
+    rows = _all_rows(run_dir)
+    for name in sorted(set(rows) | set(reference.rows)):
+        steps = rows.get(name, [])
+        duplicates = sorted(s for s, n in Counter(steps).items() if n > 1)
+        if duplicates:
+            return f"{name}.csv: steps {duplicates[:3]} logged twice"
+        if steps != sorted(steps):
+            return f"{name}.csv: rows out of order"
+        ours = [s for s in steps if upto is None or s <= upto]
+        theirs = [s for s in reference.rows.get(name, []) if upto is None or s <= upto]
+        if ours != theirs:
+            gaps, extra = sorted(set(theirs) - set(ours)), sorted(set(ours) - set(theirs))
+            return f"{name}.csv: missing steps {gaps[:3]}, extra steps {extra[:3]} (against the reference)"
+    for name, values in reference.values.items():
+        ours = dict(_log_rows(run_dir, name))
+        bad = [s for s, v in values.items() if (upto is None or s <= upto) and ours.get(s) != v]
+        if bad:
+            return (
+                f"{name}.csv at step {bad[0]}: {ours.get(bad[0])} instead of the reference's {values[bad[0]]}"
+            )
+    return None
+
+
+def check(run_dir: Path, trial: Trial, floor: int, reference: Reference | None = None) -> int:
+    """Fills ``trial`` with the checks of ``run_dir``'s checkpoint (against ``reference``, the uninterrupted
+    run, if given); returns its env steps (or ``floor``)."""
     from omegaconf import OmegaConf
     from tensordict import TensorDict
 
@@ -242,28 +367,54 @@ def check(run_dir: Path, trial: Trial, floor: int) -> int:
     elif sum(td.shape[0] for td in saved_pending["pending"].values()) != pending:
         trial.failures["buffer"] = "pending transitions differ from the checkpoint's"
 
-    optim_rows, size_rows = _log_rows(run_dir, "optim_steps"), _log_rows(run_dir, "buffer_size")
-    missing = [s for s in range(LOG_EVERY, steps + 1, LOG_EVERY) if s not in optim_rows or s not in size_rows]
-    if missing:
-        trial.failures["logs"] = f"no log rows at env steps {missing[:3]}"
-    elif (
-        steps % LOG_EVERY == 0
-        and steps
-        and (optim_rows[steps], size_rows[steps]) != (trial.optim_steps, stored)
-    ):
-        trial.failures["logs"] = (
-            f"rows at {steps}: {optim_rows[steps]:.0f} optim steps, buffer {size_rows[steps]:.0f}"
-        )
+    if reference is not None:
+        counters = (steps, trial.optim_steps, int(raw["progress"]["episodes"]))
+        expected = reference.values["optim_steps"].get(steps)
+        if steps == reference.final[0] and counters != reference.final:
+            trial.failures["counters"] = f"ended with {counters}, the reference with {reference.final}"
+        elif expected is not None and trial.optim_steps != expected:
+            trial.failures["counters"] = (
+                f"{trial.optim_steps} optim steps at env step {steps}, the reference {expected:.0f}"
+            )
+        if problem := _compare_rows(run_dir, reference, upto=steps):
+            trial.failures["logs"] = problem
     return steps
 
 
 # -- the whole experiment -----------------------------------------------------------------------------------
+def reference_run(workdir: Path, steps: int, overrides: list[str], trace: bool) -> Reference:
+    """The run without a fault (traced by strace if ``trace``, to count its system calls)."""
+    run_dir, trace_file = workdir / "reference", workdir / "reference.trace"
+    names = tuple(name for calls in SYSCALLS.values() for name in calls)
+    proc, out = _launch(
+        run_dir, workdir, 999, True, steps, overrides, _strace(trace_file, names) if trace else None
+    )
+    try:
+        proc.wait()
+    finally:
+        out.close()
+    if proc.returncode != 0:
+        raise RuntimeError(
+            f"the reference run failed: {(workdir / 'output' / '999.txt').read_text()[-2000:]}"
+        )
+    state = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False, map_location="cpu")
+    progress = state["progress"]
+    return Reference(
+        run_dir,
+        (int(progress["env_steps"]), int(progress["optim_steps"]), int(progress["episodes"])),
+        _all_rows(run_dir),
+        {name: dict(_log_rows(run_dir, name)) for name in ("optim_steps", "buffer_size")},
+        _syscall_counts(trace_file),
+    )
+
+
 def run_faults(
     kills: int,
     steps: int,
     *,
     seed: int = 0,
-    max_delay: float = 12.0,
+    max_delay: float = 3.0,
+    modes: tuple[str, ...] = ("checkpoint", "random"),
     workdir: str | Path | None = None,
     overrides: list[str] | None = None,
     timeout: float = 600.0,
@@ -273,33 +424,55 @@ def run_faults(
     rng = random.Random(seed)
     workdir = Path(workdir or tempfile.mkdtemp(prefix="fault_injection_"))
     (workdir / "output").mkdir(parents=True, exist_ok=True)
+    (workdir / "traces").mkdir(exist_ok=True)
     overrides = [*(overrides or []), f"seed={seed}"]
     torch.set_num_threads(1)
+    traced = any(mode in SYSCALLS for mode in modes)
+    reference = reference_run(workdir, steps, overrides, trace=traced)
     trials: list[Trial] = []
     runs, fresh, floor = 0, True, 0
     run_dir = workdir / "run0"
     for index in range(kills + 1):
         final = index == kills
-        trial = Trial(index + 1, "final" if final else ("checkpoint", "random")[index % 2])
+        trial = Trial(index + 1, "final" if final else modes[index % len(modes)])
         before = _entries(run_dir / "checkpoints")
-        proc, out = _launch(run_dir, workdir, index, fresh, steps, overrides)
+        strace, trace = None, workdir / "traces" / f"{index:03d}.trace"
+        if trial.mode in SYSCALLS:
+            calls = [
+                (name, reference.syscalls[name]) for name in SYSCALLS[trial.mode] if reference.syscalls[name]
+            ]
+            if calls:
+                trial.syscall, count = max(calls, key=lambda c: c[1])  # the one this glibc uses
+                trial.n = rng.randint(1, count)
+                strace = _strace(trace, (trial.syscall,), inject=trial.n)
+        proc, out = _launch(run_dir, workdir, index, fresh, steps, overrides, strace)
+        start = time.monotonic()
         try:
-            if final:
-                start = time.monotonic()
+            if final or strace is not None:
                 proc.wait(timeout=timeout)
-                trial.delay, ended = time.monotonic() - start, True
+                ended = proc.returncode not in (
+                    -signal.SIGKILL,
+                    128 + signal.SIGKILL,
+                )  # (strace passes it on)
+                trial.delay = time.monotonic() - start
             else:
                 trial.delay, ended = _kill(proc, run_dir / "checkpoints", trial.mode, rng, max_delay, before)
         finally:
             out.close()
         output = (workdir / "output" / f"{index:03d}.txt").read_text()
-        trial.cut = "ran to the end" if ended else _cut(run_dir, before, trial.mode)
+        if strace is not None and not ended:
+            trial.cut = f"{_injected(trace, workdir)} #{trial.n}"
+        else:
+            trial.cut = "ran to the end" if ended else _cut(run_dir, before, trial.mode)
         if ended and proc.returncode != 0:
             error = [line for line in output.splitlines() if line.strip()][-1:] or ["no output"]
             trial.failures["checkpoint"] = f"train.py exited {proc.returncode}: {error[0]}"
-        floor = check(run_dir, trial, floor)
-        if ended and proc.returncode == 0 and trial.env_steps != steps:
-            trial.failures["checkpoint"] = f"finished with a checkpoint of {trial.env_steps} env steps"
+        floor = check(run_dir, trial, floor, reference)
+        if ended and proc.returncode == 0:
+            if trial.env_steps != steps:
+                trial.failures["checkpoint"] = f"finished with a checkpoint of {trial.env_steps} env steps"
+            elif problem := _compare_rows(run_dir, reference, upto=None):  # the whole run, as the reference
+                trial.failures["logs"] = problem
         trials.append(trial)
         print(_row(trial), flush=True)
         fresh = ended  # a finished run: the next trial starts a new one
@@ -321,14 +494,17 @@ def format_table(trials: list[Trial]) -> str:
         "| # | kill | after s | cut | resumes from | env steps | optim steps | " + " | ".join(CHECKS) + " |"
     )
     lines = [header, "|" + "---|" * (7 + len(CHECKS)), *(_row(t) for t in trials)]
-    kills = [t for t in trials if t.mode != "final"]
+    kills = [t for t in trials if t.mode != "final" and t.cut != "ran to the end"]
     inside = sum(t.cut in ("checkpoint write", "old checkpoint removal", "pointer swap") for t in kills)
     after = sum(t.cut == "just after a commit" for t in kills)
+    injected = Counter(t.mode for t in kills if t.mode in SYSCALLS)
     failed = [t for t in trials if not t.ok]
     lines.append("")
     lines.append(
         f"{len(kills)} kills: {inside} inside a save (writing, pointer swap or removing an old one), {after} "
-        f"just after a commit; {len(failed)} trials with a failed check"
+        f"just after a commit, {sum(injected.values())} injected by strace at a system call "
+        f"({', '.join(f'{n} {mode}' for mode, n in sorted(injected.items())) or 'none'}); "
+        f"{len(failed)} trials with a failed check"
     )
     for t in failed:
         lines.extend(f"  trial {t.index} {name}: {why}" for name, why in t.failures.items())
@@ -338,17 +514,33 @@ def format_table(trials: list[Trial]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--kills", type=int, default=24)
-    parser.add_argument("--steps", type=int, default=4000, help="env steps of each run")
+    parser.add_argument("--steps", type=int, default=600, help="env steps of each run")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--max-delay", type=float, default=12.0, help="latest random kill, s after start")
+    parser.add_argument(
+        "--max-delay", type=float, default=3.0, help="latest random kill, s after the first log row"
+    )
+    parser.add_argument(
+        "--modes", default=",".join(MODES), help=f"kills to cycle through, of {', '.join(MODES)}"
+    )
     parser.add_argument("--workdir", help="where the runs go (default: a new temporary directory)")
     parser.add_argument("overrides", nargs="*", help="more train.py overrides, after --")
     args = parser.parse_args(argv)
+    modes = tuple(m for m in args.modes.split(",") if m)
+    if unknown := [m for m in modes if m not in MODES]:
+        parser.error(f"--modes: unknown {unknown}; choose from {', '.join(MODES)}")
+    if any(m in SYSCALLS for m in modes) and shutil.which("strace") is None:
+        print(
+            "error: strace is not installed; the rename / fsync / unlink modes inject their kills with it: "
+            "install it (apt-get install -y strace) or leave them out (--modes random,checkpoint)",
+            file=sys.stderr,
+        )
+        return 2
     trials = run_faults(
         args.kills,
         args.steps,
         seed=args.seed,
         max_delay=args.max_delay,
+        modes=modes,
         workdir=args.workdir,
         overrides=args.overrides,
     )
