@@ -397,6 +397,11 @@ def reference_run(workdir: Path, steps: int, overrides: list[str], trace: bool) 
         raise RuntimeError(
             f"the reference run failed: {(workdir / 'output' / '999.txt').read_text()[-2000:]}"
         )
+    return reference_of(run_dir, trace_file)
+
+
+def reference_of(run_dir: Path, trace: Path | None = None) -> Reference:
+    """What a finished run holds, as a :class:`Reference` (with the system calls counted in ``trace``)."""
     state = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False, map_location="cpu")
     progress = state["progress"]
     return Reference(
@@ -404,7 +409,7 @@ def reference_run(workdir: Path, steps: int, overrides: list[str], trace: bool) 
         (int(progress["env_steps"]), int(progress["optim_steps"]), int(progress["episodes"])),
         _all_rows(run_dir),
         {name: dict(_log_rows(run_dir, name)) for name in ("optim_steps", "buffer_size")},
-        _syscall_counts(trace_file),
+        _syscall_counts(trace) if trace is not None else Counter(),
     )
 
 
