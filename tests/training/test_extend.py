@@ -10,23 +10,14 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from tests.training.conftest import CONF
+from tests.training.test_logs import TINY
 from torchrl_mega.training import RunProgress, find_checkpoint, save_checkpoint, setup_run
 
 ROOT = Path(__file__).resolve().parents[2]
+# test_logs' tiny PointMaze run, with the replay in its checkpoint and one checkpoint, at the end
 RUN = [
-    "env=pointmaze",
-    "agent.hidden=[16,16]",
-    "train.total_steps=400",
-    "train.random_steps=200",
-    "train.min_buffer=200",
-    "train.batch_size=32",
-    "train.eval_every=0",
-    "train.eval_episodes=2",
-    "train.eval_envs=2",
-    "train.log_every=0",
-    "train.checkpoint_every=0",
-    "train.progress=false",
-    "torch_threads=1",
+    *TINY,
+    *"train.checkpoint_replay=true train.eval_every=0 train.log_every=0 train.checkpoint_every=0".split(),
 ]
 
 
