@@ -271,9 +271,18 @@ def _all_rows(run_dir: Path) -> dict[str, list[int]]:
     return {name: [step for step, _ in _log_rows(run_dir, name)] for name in names}
 
 
+# scalars train.py logs at every log step (once it optimises) or evaluation, whatever happened since the last
+# row; the others (episode statistics, the selector's statistics of the goals it chose) only when there is
+# something to average, which differs after a resume, whose envs restart
+EVERY_ROW = ("optim_steps", "buffer_size", "desired_goal_coverage", "env_steps_per_s", "test_success")
+
+
 def _compare_rows(run_dir: Path, reference: Reference, upto: int | None) -> str | None:
-    """Every CSV holds each step once; up to ``upto`` (all, for ``None``) exactly the reference's steps."""
+    """Every CSV holds each step once, and only steps the reference logged at; the scalars of
+    :data:`EVERY_ROW` and the losses hold exactly the reference's steps up to ``upto`` (all, for ``None``):
+    no duplicate, no gap."""
     rows = _all_rows(run_dir)
+    logged = {step for steps in reference.rows.values() for step in steps}
     for name in sorted(set(rows) | set(reference.rows)):
         steps = rows.get(name, [])
         duplicates = sorted(s for s, n in Counter(steps).items() if n > 1)
@@ -282,8 +291,10 @@ def _compare_rows(run_dir: Path, reference: Reference, upto: int | None) -> str 
         if steps != sorted(steps):
             return f"{name}.csv: rows out of order"
         ours = [s for s in steps if upto is None or s <= upto]
+        if stray := sorted(set(ours) - logged):
+            return f"{name}.csv: rows at steps {stray[:3]}, where the reference logged nothing"
         theirs = [s for s in reference.rows.get(name, []) if upto is None or s <= upto]
-        if ours != theirs:
+        if (name in EVERY_ROW or name.startswith("loss_")) and ours != theirs:
             gaps, extra = sorted(set(theirs) - set(ours)), sorted(set(ours) - set(theirs))
             return f"{name}.csv: missing steps {gaps[:3]}, extra steps {extra[:3]} (against the reference)"
     for name, values in reference.values.items():
