@@ -491,8 +491,9 @@ def run_faults(
                 trial.failures["logs"] = problem
         trials.append(trial)
         print(_row(trial), flush=True)
-        fresh = ended  # a finished run: the next trial starts a new one
-        if fresh and not final:
+        # a finished run: the next trial starts a new one; one killed before its first checkpoint starts again
+        fresh = ended or trial.resumes_from == "none yet"
+        if ended and not final:
             runs, floor = runs + 1, 0
             run_dir = workdir / f"run{runs}"
     return trials
