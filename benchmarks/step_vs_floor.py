@@ -2,7 +2,7 @@
 
     python benchmarks/step_vs_floor.py [--device cpu|cuda] [--steps 15000] [--threads 1] \
         [--setting issue|cpu_pointmaze_solve|paper_pointmaze|paper_fetch_stack2] [--cpu-preset] \
-        [--before OLD_CHECKOUT] [--rounds 3] [--compile] [--orders]
+        [--before OLD_CHECKOUT] [--rounds 3] [--compile] [--orders] [--updates-only]
 
 In one process, at one setting (default ``issue``: PointMaze, MEGA with KDE refits every optimisation step,
 2 x 256 networks, batch 512, 1 env, one optimisation step per env step):
@@ -19,6 +19,7 @@ In one process, at one setting (default ``issue``: PointMaze, MEGA with KDE refi
 
 and prints the ratios ``c / a`` and ``b / a``. ``--orders`` adds (a), (b) and (c) in the joint order
 (``agent.update_order=joint``: both losses first, one backward), measured in the same run.
+``--updates-only`` measures (a) and (b) alone, ``--rounds`` times alternating the orders, and prints medians.
 ``--cpu-preset`` adds the breakdown of ``cpu_pointmaze`` (128 x 2, batch 256, 4 envs, optimise every 2)
 and the share of everything but the optimisation step.
 ``--compile`` adds (b) and (c) with ``agent.compile=true`` (``torch.compile`` of the losses; the compilation
@@ -254,6 +255,20 @@ def medians(runs: list[dict[str, float]]) -> dict[str, float]:
     return {key: statistics.median(run[key] for run in runs) for key in runs[0]}
 
 
+def report_updates(args: argparse.Namespace) -> None:
+    """(a) and (b) in both update orders, ``--rounds`` times alternated; the medians and every round."""
+    rounds: dict[str, list[float]] = {}
+    for _ in range(max(1, args.rounds)):
+        for order in ("sequential", "joint"):
+            floor, ours, _ = measure_updates(args.setting, args.device, args.repeats, order=order)
+            rounds.setdefault(f"(a) floor, {order}", []).append(floor)
+            rounds.setdefault(f"(b) GoalConditionedAgent.update, {order}", []).append(ours)
+    print(f"setting {args.setting} on {args.device}, {args.threads} torch thread(s), {args.rounds} rounds")
+    print("| | median ms | rounds (ms) |\n|---|---|---|")
+    for name, values in rounds.items():
+        print(f"| {name} | {statistics.median(values):.2f} | {', '.join(f'{v:.2f}' for v in values)} |")
+
+
 def extra_overrides(name: str) -> list[str]:
     """The train.py overrides a measured variant's name stands for."""
     return [f"agent.{setting}" for setting in ("compile=true", "update_order=joint") if setting in name]
@@ -277,6 +292,7 @@ def main() -> None:
     parser.add_argument(
         "--orders", action="store_true", help="also measure (a), (b), (c) with agent.update_order=joint"
     )
+    parser.add_argument("--updates-only", action="store_true", help="(a) and (b) only, no train.py runs")
     parser.add_argument(
         "--before",
         type=Path,
@@ -287,6 +303,9 @@ def main() -> None:
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         sys.exit("error: no CUDA device is visible: run this on a GPU machine (or pass --device cpu)")
     torch.set_num_threads(args.threads)
+    if args.updates_only:
+        report_updates(args)
+        return
     floor, ours, fast = measure_updates(args.setting, args.device, args.repeats, args.compile)
     joint = measure_updates(args.setting, args.device, args.repeats, order="joint") if args.orders else None
     overrides = SETTINGS[args.setting][0]
