@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from tensordict import NestedKey
 from torch import nn
@@ -132,25 +134,17 @@ class EntropyGainSelector(CandidateSelector):
 
     @torch.no_grad()
     def select(
-        self,
-        observation: torch.Tensor,
-        desired_goal: torch.Tensor,
-        achieved_goal: torch.Tensor,
-        *,
-        recent: torch.Tensor | None = None,
-        recent_lengths: torch.Tensor | None = None,
-        recent_behavioural: torch.Tensor | None = None,
+        self, *args: torch.Tensor, recent_behavioural: torch.Tensor | None = None, **kwargs: Any
     ) -> torch.Tensor:
         """:meth:`CandidateSelector.select`; ``recent_behavioural`` (``[1, L, G]``, the behavioural goal of
         each of ``recent``'s achieved goals) lets the forced first fit of the conditional use those pairs."""
+        recent, lengths = kwargs.get("recent"), kwargs.get("recent_lengths")
         self._recent_pairs = None
         if recent is not None and recent_behavioural is not None and recent.shape[0] == 1:
-            length = int(recent_lengths.reshape(-1)[0])
+            length = int(lengths.reshape(-1)[0])
             self._recent_pairs = (recent_behavioural[0, :length], recent[0, :length])
         try:
-            return super().select(
-                observation, desired_goal, achieved_goal, recent=recent, recent_lengths=recent_lengths
-            )
+            return super().select(*args, **kwargs)
         finally:
             self._recent_pairs = None
 
