@@ -38,3 +38,22 @@ def test_a_multiprocess_collector_over_the_transformed_env_is_refused():
     env = env.append_transform(GoalSelectionTransform(EnvGoalSelector(), GoalEnvReward("FetchReach-v4")))
     with pytest.raises(RuntimeError, match="GoalSelectionTransform cannot be sent to another process"):
         MultiSyncCollector([env], None, frames_per_batch=50, total_frames=100)
+
+
+def fetch_reach_with(selector):  # module level: a factory that carries a selector to the workers
+    env = make_torchrl_goal_env("FetchReach-v4")
+    return env.append_transform(GoalSelectionTransform(selector, GoalEnvReward("FetchReach-v4")))
+
+
+def test_a_factory_that_carries_a_selector_is_refused():
+    from functools import partial
+
+    from torchrl_mega.selection import AchievedSelector
+
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1_000), writer=RFAABWriter())
+    rb.extend(SerialEnv(2, fetch_reach).rollout(50, break_when_any_done=False))
+    with pytest.raises(RuntimeError, match="AchievedSelector cannot be sent to another process"):
+        collector = MultiSyncCollector(
+            [partial(fetch_reach_with, AchievedSelector(rb))], None, frames_per_batch=50, total_frames=100
+        )
+        collector.shutdown()

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from multiprocessing.context import get_spawning_popen
+from typing import Any
+
 import torch
 from torch import nn
 
@@ -65,6 +68,17 @@ class GoalSelector(nn.Module):
     def metrics(self) -> dict[str, float]:
         """Scalars to log (e.g. the cutoff value)."""
         return {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Pickled to start another process (an env factory of a multiprocess collector or a ParallelEnv that
+        # carries a selector): refuse here, before its replay buffer's storage fails to pickle in TorchRL.
+        if get_spawning_popen() is not None:
+            raise RuntimeError(
+                f"{type(self).__name__} cannot be sent to another process: it reads the replay buffer the "
+                "training loop fills and learns from every env's episodes; keep it in the training process, "
+                "with GoalSelectionTransform appended to the batched env and a single-process Collector"
+            )
+        return super().__getstate__()
 
 
 class EnvGoalSelector(GoalSelector):
