@@ -160,9 +160,12 @@ def test_non_finite_loss_stops_with_one_line_and_keeps_last_checkpoint(tmp_path)
 
 def test_diverged_weights_stop_the_run_before_an_env_or_a_checkpoint_sees_them(tmp_path):
     # lr=1e20: the first step leaves finite weights so large that the actor's LayerNorm overflows; its loss
-    # was finite, and the next batch's actions are NaN (with one optimisation step per batch)
+    # was finite, and the next batch's actions are NaN (with one optimisation step per batch). The joint
+    # order: in the sequential one the actor's loss against the just-diverged critic is NaN in that same
+    # update (the non-finite-loss stop, tested above).
     run_dir = tmp_path / "run"
     args = [
+        "agent.update_order=joint",
         "env=pointmaze",
         "agent.hidden=[16,16]",
         "train.num_envs=2",

@@ -175,11 +175,15 @@ class GoalConditionedAgent(nn.Module):
         )
         if bool(torch.isfinite(losses).all()):  # a host sync; nothing of this check's losses is applied yet
             return
-        applied = "the critic's step was applied, the actor's was not" if critic_applied else "not applied"
+        applied = (
+            "the critic's step was applied, the actor's was not"
+            if critic_applied
+            else "the step was not applied"
+        )
         raise NonFiniteLossError(
             f"non-finite loss at optimisation step {step} (critic {critic_loss.item():.4g}"
             + ("" if actor_loss is None else f", actor {actor_loss.item():.4g}")
-            + f"; the step was {applied})"
+            + f"; {applied})"
         )
 
     def _loss(self, which: str, batch: TensorDictBase):
