@@ -94,9 +94,14 @@ def train(
     schedule = OptimizationSchedule(cfg.train.optimize_every, cfg.train.min_buffer)
     progress = RunProgress.every(cfg.train.eval_every, cfg.train.log_every, cfg.train.checkpoint_every)
     exploration = exploration_metrics(cfg)  # PointMaze: maze cells reached by the stored achieved goals
+    episodes, losses = EpisodeStats(), MetricMeans()
+    # what a checkpoint holds besides the replay: a resumed run goes on as if never stopped
+    stateful = dict(
+        agent=agent, selector=selector, schedule=schedule, progress=progress, episodes=episodes, losses=losses
+    )
     if resume_from is not None:
         state = load_checkpoint(resume_from, replay)
-        restore_training_state(state, agent=agent, selector=selector, schedule=schedule, progress=progress)
+        restore_training_state(state, **stateful)
         apply_resume_changes(cfg, agent=agent, progress=progress)  # a new learning rate, new cadences
         replay.writer.end_pending_episodes()  # the envs restart: unfinished episodes end where they stopped
         train_env.set_seed(int(cfg.seed) + progress.env_steps)
@@ -104,13 +109,7 @@ def train(
 
     def checkpoint(last_batch: TensorDictBase) -> None:
         check_finite(agent, progress.env_steps, last_batch)  # diverged weights are never saved
-        state = training_state(
-            OmegaConf.to_container(cfg, resolve=True),
-            agent=agent,
-            selector=selector,
-            schedule=schedule,
-            progress=progress,
-        )
+        state = training_state(OmegaConf.to_container(cfg, resolve=True), **stateful)
         save_checkpoint(run_dir, state, replay if cfg.train.checkpoint_replay and len(replay) else None)
 
     def log(values: dict[str, float]) -> None:
@@ -138,7 +137,6 @@ def train(
     greedy = finite_actions(agent.actor)
     collector = make_collector(cfg, train_env, policy, collected=progress.env_steps)
     timer = make_timer(cfg, train_env, progress.env_steps)  # train.timing=true: where each step's time goes
-    episodes, losses = EpisodeStats(), MetricMeans()
     bar = tqdm(
         total=cfg.train.total_steps, initial=progress.env_steps, disable=not cfg.train.progress, unit="step"
     )

@@ -13,6 +13,7 @@ overrides:
   - train.checkpoint_every=50000   # what a killed run can lose
   - train.progress=false
   - torch_threads=1
+  - agent.compile=true   # the faster end to end on this preset (docs/RESULTS.md, agent.compile=true)
 seeds: [[0], [1, 2]]
 methods:
   # 1. the baseline every other run is compared with, then OMEGA and HER on the same code

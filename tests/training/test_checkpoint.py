@@ -15,6 +15,8 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_mega.replay import RFAABWriter
 from torchrl_mega.training import (
+    EpisodeStats,
+    MetricMeans,
     MissingCheckpointError,
     OptimizationSchedule,
     RunProgress,
@@ -273,3 +275,14 @@ def test_old_layout_truncated_state_is_a_one_line_error(tmp_path):
     with pytest.raises(MissingCheckpointError) as err:
         find_checkpoint(tmp_path)
     assert "state.pt cannot be read" in one_line(err)
+
+
+def test_a_checkpoint_saved_before_the_episode_and_loss_windows_restores_them_empty():
+    progress, episodes, losses = RunProgress(env_steps=400), EpisodeStats(), MetricMeans()
+    restore_training_state(
+        {"progress": progress.state_dict()}, progress=progress, episodes=episodes, losses=losses
+    )
+    assert progress.env_steps == 400 and episodes.flush(400).keys() == {"env_steps_per_s"}
+    assert losses.flush() == {}
+    with pytest.raises(KeyError):  # anything else a checkpoint must hold is still required
+        restore_training_state({}, progress=progress)

@@ -4,6 +4,7 @@ import importlib.util
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 
 from tests.training.conftest import CONF
@@ -96,3 +97,30 @@ def test_final_evaluation_is_logged_once(tmp_path):
     for path in scalars.glob("*.csv"):
         steps = _steps(path)
         assert steps == sorted(set(steps)), path.name
+
+
+def _rows(path: Path) -> dict[int, float]:
+    return {
+        int(step): float(value)
+        for step, value in (line.split(",")[:2] for line in path.read_text().splitlines())
+    }
+
+
+def test_a_resumed_run_logs_the_episode_window_it_was_saved_with(tmp_path):
+    # 4 envs of 50-step episodes: 4 end at env steps 200 and 400 each, none between the checkpoint at 400
+    # and the row at 500: that row's intrinsic_success_last10 is the saved window's mean, not missing
+    spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    first = [*TINY, "selector=mega"]
+    cfg, run_dir, _ = setup_run(_compose(first), tmp_path / "run", first)
+    module.train(cfg, run_dir)
+    window = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False)["episodes"][
+        "recent_intrinsic"
+    ]
+    assert len(window) == 8
+    again = [f"resume={run_dir}", "train.total_steps=500", "train.checkpoint_replay=false"]
+    cfg, run_dir, resume_from = setup_run(_compose(again), tmp_path / "hydra_out", again)
+    module.train(cfg, run_dir, resume_from)
+    rows = _rows(run_dir / "logs" / "scalars" / "intrinsic_success_last10.csv")
+    assert rows[500] == pytest.approx(sum(window) / len(window))

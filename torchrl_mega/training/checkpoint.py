@@ -508,7 +508,13 @@ def training_state(config: dict, **stateful: Any) -> dict[str, Any]:
     return {"config": config, **{name: obj.state_dict() for name, obj in stateful.items()}}
 
 
+# pieces checkpoints hold since a later version: an older checkpoint restores without them (they start empty)
+ADDED_LATER = ("episodes", "losses")
+
+
 def restore_training_state(state: dict[str, Any], **stateful: Any) -> None:
     """Loads each ``name`` of a :func:`training_state` payload into the object passed under that name."""
     for name, obj in stateful.items():
+        if name in ADDED_LATER and name not in state:
+            continue
         obj.load_state_dict(state[name])

@@ -180,6 +180,18 @@ class EpisodeStats:
         self._t0, self._steps = now, 0
         return out
 
+    def state_dict(self) -> dict[str, Any]:
+        # the last-10 window and the interval's episodes: a resumed run's next row reads as if uninterrupted
+        return {
+            "recent_intrinsic": list(self.recent_intrinsic),
+            "interval": {k: list(v) for k, v in self._interval.items()},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.recent_intrinsic.clear()
+        self.recent_intrinsic.extend(state["recent_intrinsic"])
+        self._interval = {k: list(state["interval"].get(k, [])) for k in self._interval}
+
 
 class MetricMeans:
     """Sums scalar metrics on their device and averages them at log time (one host sync per key)."""
@@ -197,6 +209,13 @@ class MetricMeans:
         out = {k: float(v) / self._counts[k] for k, v in self._sums.items()}
         self._sums, self._counts = {}, {}
         return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"sums": {k: v.detach().cpu() for k, v in self._sums.items()}, "counts": dict(self._counts)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self._sums = {k: v.clone() for k, v in state["sums"].items()}
+        self._counts = dict(state["counts"])
 
 
 def truncate_scalar_logs(log_dir: str | Path, step: int) -> int:
