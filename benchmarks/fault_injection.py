@@ -11,8 +11,13 @@ it with ``train.py resume=<run dir>`` and kills that too. The kills cycle throug
 * ``random``: SIGKILL 0 to ``--max-delay`` s after the process logged its first row, i.e. in training;
 * ``checkpoint``: SIGKILL 0 to 120 ms after a checkpoint's ``.partial`` directory appears (inside the save);
 * ``rename``, ``fsync``, ``unlink``: ``strace -f -e inject=<syscall>:signal=SIGKILL:when=N``, a SIGKILL at
-  the Nth such system call of the process, N drawn from the counts of the reference run (which strace
-  traced): the kill lands exactly at a commit rename, a pointer swap, a sync or a removal.
+  the Nth such system call of the process. N comes from the process's own calls: the same command is first
+  run to its end on a copy of the run directory under strace (the probe), and one of its calls on the run's
+  files (for ``unlink``, on its checkpoints) is drawn: the kill lands exactly at a commit rename, a pointer
+  swap, a log truncation, a sync or a removal.
+
+Trials go on until ``--kills`` kills have landed (a process that ends first does not count; at most twice
+as many trials), then a last one runs to the end.
 
 After each kill the run directory is checked:
 
@@ -79,14 +84,12 @@ _TRACE_LINE = re.compile(r"^(\d+) +(\w+)\((.*)")
 
 @dataclass
 class Reference:
-    """The uninterrupted run: its counters at each checkpoint and at the end, its CSV steps, and how many
-    times its main process made each traced system call."""
+    """The uninterrupted run: its counters at each checkpoint and at the end, and its CSV steps."""
 
     run_dir: Path
     final: tuple[int, int, int]  # env steps, optimisation steps, episodes at the end
     rows: dict[str, list[int]]  # CSV name -> its steps
     values: dict[str, dict[int, float]]  # optim_steps.csv and buffer_size.csv: step -> value
-    syscalls: Counter = field(default_factory=Counter)
 
 
 @dataclass
@@ -118,12 +121,17 @@ def _launch(
     steps: int,
     overrides: list[str],
     strace: list[str] | None = None,
+    tag: str = "",
 ):
     """Starts train.py (under ``strace`` and its arguments, if given); returns ``(process, output file)``."""
     args = [*TINY, f"train.total_steps={steps}", *overrides, f"hydra.run.dir={run_dir}"]
     if not fresh:  # a resume takes the run's own config; its hydra files go elsewhere
-        args = [f"resume={run_dir}", f"hydra.run.dir={workdir / 'hydra' / str(index)}", "torch_threads=1"]
-    out = open(workdir / "output" / f"{index:03d}.txt", "w")  # noqa: SIM115 - closed by the caller
+        args = [
+            f"resume={run_dir}",
+            f"hydra.run.dir={workdir / 'hydra' / f'{tag}{index}'}",
+            "torch_threads=1",
+        ]
+    out = open(workdir / "output" / f"{index:03d}{tag}.txt", "w")  # noqa: SIM115 - closed by the caller
     # (no .pyc writes: their renames would count as the run's)
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": "0", "PYTHONDONTWRITEBYTECODE": "1"}
     env.setdefault("OMP_NUM_THREADS", "1")
@@ -133,27 +141,65 @@ def _launch(
 
 
 def _strace(trace: Path, names: tuple[str, ...], inject: int | None = None) -> list[str]:
-    """strace's command line: trace ``names`` into ``trace``, and SIGKILL at the ``inject``-th one. (Not
-    ``--seccomp-bpf``: with it, strace does not count every call for ``when=``.)"""
+    """strace's command line: trace ``names`` into ``trace`` (file descriptors shown with their paths), and
+    SIGKILL at the ``inject``-th one. (Not ``--seccomp-bpf``: with it, strace does not count every call for
+    ``when=``.)"""
     calls = ",".join(names)
-    args = ["strace", "-f", "-qq", "-o", str(trace), "-e", f"trace={calls}"]
+    args = ["strace", "-f", "-qq", "-y", "-o", str(trace), "-e", f"trace={calls}"]
     if inject is not None:
         args += ["-e", f"inject={calls}:signal=SIGKILL:when={inject}"]
     return [*args, "--"]
 
 
-def _syscall_counts(trace: Path) -> Counter:
-    """How many times the traced process's main thread (the first pid of the trace) made each call."""
-    counts: Counter = Counter()
-    main = None
+def _main_calls(trace: Path) -> list[tuple[str, str]]:
+    """The calls of the traced process's main thread (its first pid), in order: ``(name, arguments)``."""
+    calls, main = [], None
     for line in trace.read_text().splitlines() if trace.exists() else []:
         match = _TRACE_LINE.match(line)
         if match is None or "resumed>" in line:
             continue
         main = main or match.group(1)
         if match.group(1) == main:
-            counts[match.group(2)] += 1
-    return counts
+            calls.append((match.group(2), match.group(3)))
+    return calls
+
+
+def _aim(
+    run_dir: Path,
+    workdir: Path,
+    index: int,
+    fresh: bool,
+    steps: int,
+    overrides: list[str],
+    mode: str,
+    rng: random.Random,
+) -> tuple[str, int] | None:
+    """Where a strace trial kills: the same process is first run to its end on a copy of the run directory
+    (the probe), traced; one of its ``mode`` calls on the run's own files is drawn (for ``unlink``, on its
+    checkpoints) and returned as ``(system call, N)``: the Nth such call of a process that starts from the
+    same state is that one. ``None`` if the probe made none."""
+    probe = workdir / "probe" / f"run{index}"
+    shutil.rmtree(probe.parent, ignore_errors=True)
+    probe.parent.mkdir(parents=True)
+    if run_dir.exists():  # (a fresh start may find what a run killed before its first checkpoint left)
+        shutil.copytree(run_dir, probe, symlinks=True)
+    trace = workdir / "traces" / f"{index:03d}.probe.trace"
+    proc, out = _launch(
+        probe, workdir, index, fresh, steps, overrides, _strace(trace, SYSCALLS[mode]), "probe"
+    )
+    try:
+        proc.wait()
+    finally:
+        out.close()
+        shutil.rmtree(probe.parent, ignore_errors=True)
+    aimed = f"{probe}/checkpoints" if mode == "unlink" else str(probe)
+    seen: Counter = Counter()
+    targets = []
+    for name, arguments in _main_calls(trace):
+        seen[name] += 1
+        if aimed in arguments:
+            targets.append((name, seen[name]))
+    return rng.choice(targets) if targets else None
 
 
 def _injected(trace: Path, workdir: Path) -> str:
@@ -393,13 +439,10 @@ def check(run_dir: Path, trial: Trial, floor: int, reference: Reference | None =
 
 
 # -- the whole experiment -----------------------------------------------------------------------------------
-def reference_run(workdir: Path, steps: int, overrides: list[str], trace: bool) -> Reference:
-    """The run without a fault (traced by strace if ``trace``, to count its system calls)."""
-    run_dir, trace_file = workdir / "reference", workdir / "reference.trace"
-    names = tuple(name for calls in SYSCALLS.values() for name in calls)
-    proc, out = _launch(
-        run_dir, workdir, 999, True, steps, overrides, _strace(trace_file, names) if trace else None
-    )
+def reference_run(workdir: Path, steps: int, overrides: list[str]) -> Reference:
+    """The run without a fault."""
+    run_dir = workdir / "reference"
+    proc, out = _launch(run_dir, workdir, 999, True, steps, overrides)
     try:
         proc.wait()
     finally:
@@ -408,11 +451,11 @@ def reference_run(workdir: Path, steps: int, overrides: list[str], trace: bool) 
         raise RuntimeError(
             f"the reference run failed: {(workdir / 'output' / '999.txt').read_text()[-2000:]}"
         )
-    return reference_of(run_dir, trace_file)
+    return reference_of(run_dir)
 
 
-def reference_of(run_dir: Path, trace: Path | None = None) -> Reference:
-    """What a finished run holds, as a :class:`Reference` (with the system calls counted in ``trace``)."""
+def reference_of(run_dir: Path) -> Reference:
+    """What a finished run holds, as a :class:`Reference`."""
     state = torch.load(run_dir / "checkpoint" / "state.pt", weights_only=False, map_location="cpu")
     progress = state["progress"]
     return Reference(
@@ -420,7 +463,6 @@ def reference_of(run_dir: Path, trace: Path | None = None) -> Reference:
         (int(progress["env_steps"]), int(progress["optim_steps"]), int(progress["episodes"])),
         _all_rows(run_dir),
         {name: dict(_log_rows(run_dir, name)) for name in ("optim_steps", "buffer_size")},
-        _syscall_counts(trace) if trace is not None else Counter(),
     )
 
 
@@ -435,31 +477,28 @@ def run_faults(
     overrides: list[str] | None = None,
     timeout: float = 600.0,
 ) -> list[Trial]:
-    """Runs the experiment (see the module's docstring); returns one :class:`Trial` per kill, then the
-    final resume."""
+    """Runs the experiment (see the module's docstring) until ``kills`` kills have landed (a process that
+    ends before its kill does not count; at most ``2 * kills`` trials); returns one :class:`Trial` per
+    trial, then the final resume."""
     rng = random.Random(seed)
     workdir = Path(workdir or tempfile.mkdtemp(prefix="fault_injection_"))
     (workdir / "output").mkdir(parents=True, exist_ok=True)
     (workdir / "traces").mkdir(exist_ok=True)
     overrides = [*(overrides or []), f"seed={seed}"]
     torch.set_num_threads(1)
-    traced = any(mode in SYSCALLS for mode in modes)
-    reference = reference_run(workdir, steps, overrides, trace=traced)
+    reference = reference_run(workdir, steps, overrides)
     trials: list[Trial] = []
-    runs, fresh, floor = 0, True, 0
+    runs, fresh, floor, landed, index = 0, True, 0, 0, 0
     run_dir = workdir / "run0"
-    for index in range(kills + 1):
-        final = index == kills
+    while True:
+        final = landed >= kills or index >= 2 * kills
         trial = Trial(index + 1, "final" if final else modes[index % len(modes)])
         before = _entries(run_dir / "checkpoints")
         strace, trace = None, workdir / "traces" / f"{index:03d}.trace"
         if trial.mode in SYSCALLS:
-            calls = [
-                (name, reference.syscalls[name]) for name in SYSCALLS[trial.mode] if reference.syscalls[name]
-            ]
-            if calls:
-                trial.syscall, count = max(calls, key=lambda c: c[1])  # the one this glibc uses
-                trial.n = rng.randint(1, count)
+            aim = _aim(run_dir, workdir, index, fresh, steps, overrides, trial.mode, rng)
+            if aim is not None:
+                trial.syscall, trial.n = aim
                 strace = _strace(trace, (trial.syscall,), inject=trial.n)
         proc, out = _launch(run_dir, workdir, index, fresh, steps, overrides, strace)
         start = time.monotonic()
@@ -491,12 +530,15 @@ def run_faults(
                 trial.failures["logs"] = problem
         trials.append(trial)
         print(_row(trial), flush=True)
+        if final:
+            return trials
+        landed += not ended
+        index += 1
         # a finished run: the next trial starts a new one; one killed before its first checkpoint starts again
         fresh = ended or trial.resumes_from == "none yet"
-        if ended and not final:
+        if ended:
             runs, floor = runs + 1, 0
             run_dir = workdir / f"run{runs}"
-    return trials
 
 
 def _row(t: Trial) -> str:

@@ -22,13 +22,15 @@ def test_kills_resume_and_check_out_against_the_reference(tmp_path):
     modes = ("checkpoint", "random", "rename") if shutil.which("strace") else ("checkpoint", "random")
     kills = len(modes)
     trials = module.run_faults(kills, 400, seed=0, modes=modes, workdir=tmp_path, timeout=300)
+    # every kill lands (the strace one at a call the probe of the same process made on the run's files)
     assert [t.mode for t in trials] == [*modes, "final"]
+    assert [t.cut == "ran to the end" for t in trials] == [False] * kills + [True]
     assert all(t.ok for t in trials), module.format_table(trials)
     assert trials[-1].cut == "ran to the end" and trials[-1].env_steps == 400
     table = module.format_table(trials)
     assert "| # | kill | after s | cut |" in table and "0 trials with a failed check" in table
-    if "rename" in modes and trials[2].cut != "ran to the end":
-        assert trials[2].cut.startswith("rename") and trials[2].n >= 1
+    if "rename" in modes:
+        assert trials[2].cut.startswith("rename") and str(tmp_path) not in trials[2].cut and trials[2].n >= 1
 
     # the checks catch what an interrupted run could get wrong, against the uninterrupted reference:
     reference = module.reference_of(tmp_path / "reference")
