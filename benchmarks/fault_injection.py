@@ -318,9 +318,17 @@ def _all_rows(run_dir: Path) -> dict[str, list[int]]:
 
 
 # scalars train.py logs at every log step (once it optimises) or evaluation, whatever happened since the last
-# row; the others (episode statistics, the selector's statistics of the goals it chose) only when there is
-# something to average, which differs after a resume, whose envs restart
-EVERY_ROW = ("optim_steps", "buffer_size", "desired_goal_coverage", "env_steps_per_s", "test_success")
+# row (intrinsic_success_last10: once an episode has ended, its window being in the checkpoint); the others
+# (the selector's statistics of the goals it chose) only when there is something to average, which differs
+# after a resume, whose envs restart
+EVERY_ROW = (
+    "optim_steps",
+    "buffer_size",
+    "desired_goal_coverage",
+    "env_steps_per_s",
+    "test_success",
+    "intrinsic_success_last10",
+)
 
 
 def _compare_rows(run_dir: Path, reference: Reference, upto: int | None) -> str | None:
