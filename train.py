@@ -37,6 +37,7 @@ from tqdm import tqdm
 
 from torchrl_mega.agent import NonFiniteLossError
 from torchrl_mega.envs import UnknownEnvError
+from torchrl_mega.keys import DEFAULT_KEYS as KEYS  # train.py's envs use the default layout
 from torchrl_mega.training import (
     ConfigError,
     EpisodeStats,
@@ -148,7 +149,7 @@ def train(
             # the exploration policy feeds the normaliser the states it acts on; during the random warm-up
             # it is not called, and the states seen are (observation, the env's goal), as the reference's
             if progress.env_steps - n < cfg.train.random_steps:
-                agent.normalizer.update(torch.cat([batch["observation"], batch["env_goal"]], -1))
+                agent.normalizer.update(torch.cat([batch[KEYS.observation], batch[KEYS.env_goal]], -1))
             replay.extend(batch)
         relabeler.future_only = progress.env_steps < cfg.train.relabel_warmup_steps
         for _ in range(schedule.calls_for(n)):  # from env step 1, the warm-up included

@@ -22,15 +22,17 @@ def test_kills_resume_and_check_out_against_the_reference(tmp_path):
     modes = ("checkpoint", "random", "rename") if shutil.which("strace") else ("checkpoint", "random")
     kills = len(modes)
     trials = module.run_faults(kills, 400, seed=0, modes=modes, workdir=tmp_path, timeout=300)
-    # every kill lands (the strace one at a call the probe of the same process made on the run's files)
-    assert [t.mode for t in trials] == [*modes, "final"]
-    assert [t.cut == "ran to the end" for t in trials] == [False] * kills + [True]
+    # trials go on until `kills` kills have landed (a resume of a run already at its end has nothing to kill)
+    landed = [t for t in trials[:-1] if t.cut != "ran to the end"]
+    assert len(landed) == kills and trials[-1].mode == "final"
+    assert [t.mode for t in trials[:-1]] == [modes[i % len(modes)] for i in range(len(trials) - 1)]
     assert all(t.ok for t in trials), module.format_table(trials)
     assert trials[-1].cut == "ran to the end" and trials[-1].env_steps == 400
     table = module.format_table(trials)
     assert "| # | kill | after s | cut |" in table and "0 trials with a failed check" in table
-    if "rename" in modes:
-        assert trials[2].cut.startswith("rename") and str(tmp_path) not in trials[2].cut and trials[2].n >= 1
+    for t in landed:  # a strace kill lands at a call the probe of the same process made on the run's files
+        if t.mode == "rename":
+            assert t.cut.startswith("rename") and str(tmp_path) not in t.cut and t.n >= 1
 
     # the checks catch what an interrupted run could get wrong, against the uninterrupted reference:
     reference = module.reference_of(tmp_path / "reference")

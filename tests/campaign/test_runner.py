@@ -200,6 +200,25 @@ def test_kill_9_of_a_job_resumes_it(campaign, tmp_path):
         assert_whole_run(tmp_path / "runs" / name)
 
 
+def test_ctrl_c_stops_the_running_jobs_and_starts_no_queued_one(campaign, tmp_path):
+    runner = start(campaign, "--jobs", "1")  # her_s0 waits in the launcher's queue behind mega_s0
+    try:
+        wait_for(checkpointed(tmp_path / "runs" / "mega_s0"))
+        os.kill(runner.pid, signal.SIGINT)
+        assert runner.wait(timeout=300) == 128 + signal.SIGINT
+    finally:
+        if runner.poll() is None:
+            os.killpg(runner.pid, signal.SIGKILL)
+    assert states(campaign) == {"mega_s0": "resumable", "her_s0": "queued"}
+    assert (
+        "not started: the campaign runner was stopped"
+        in (tmp_path / "runs" / "her_s0" / "job.log").read_text()
+    )
+    again = cli(campaign, "--jobs", "2")  # the next runner forgets the stop
+    assert again.returncode == 0 and states(campaign) == {"mega_s0": "finished", "her_s0": "finished"}
+    assert_whole_run(tmp_path / "runs" / "her_s0")
+
+
 def test_bad_campaign_input_is_one_line(tmp_path, campaign):
     with pytest.raises(CampaignError, match="unknown campaign 'nope': choose one of pointmaze"):
         load_campaign("nope")

@@ -24,9 +24,10 @@ from torchrl_mega.campaign.state import FAILURE_FILE
 from torchrl_mega.training.progress import SUMMARY_FILE
 from torchrl_mega.training.setup import CONF_DIR
 
-__all__ = ["JOB_LOG", "run_train"]
+__all__ = ["JOB_LOG", "STOP_FILE", "run_train", "stop_requested"]
 
 JOB_LOG = "job.log"
+STOP_FILE = "runner.stop"  # in the runs directory: the runner was stopped by this signal; queued jobs skip
 TRAIN_SCRIPT = CONF_DIR.parent / "train.py"
 _MODULE = "_torchrl_mega_train_script"
 
@@ -85,6 +86,14 @@ def _summary_from_checkpoint(run_dir: Path) -> None:
     )
 
 
+def stop_requested(runs_dir: Path) -> int | None:
+    """The signal that stopped the campaign's runner, if one did since it started (its ``STOP_FILE``)."""
+    try:
+        return int((runs_dir / STOP_FILE).read_text().strip() or 0) or None
+    except (OSError, ValueError):
+        return None
+
+
 def run_train(cfg: DictConfig) -> int:
     """Runs ``train.py``'s ``main`` on ``cfg`` in the job's output directory; returns its exit status
     (0: finished or already finished, 2: refused or a bad setting, 3: diverged, 128 + n: stopped by
@@ -94,6 +103,12 @@ def run_train(cfg: DictConfig) -> int:
     failure = run_dir / FAILURE_FILE
     failure.unlink(missing_ok=True)
     log = run_dir / JOB_LOG
+    if signum := stop_requested(run_dir.parent):  # a launcher still handing out queued jobs: none starts
+        with open(log, "a") as fh:
+            fh.write(
+                f"not started: the campaign runner was stopped (signal {signum}); run it again to go on\n"
+            )
+        return 128 + signum
     code: int | str | None = 0
     message = ""
     with _output_to(log):

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 from collections.abc import Callable, Sequence
 from datetime import datetime
@@ -26,7 +27,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.plugins import Plugins
 from hydra.types import HydraContext, RunMode
 
-from torchrl_mega.campaign.job import run_train
+from torchrl_mega.campaign.job import STOP_FILE, run_train
 from torchrl_mega.campaign.results import ResultsSync
 from torchrl_mega.campaign.spec import Campaign, CampaignError, RunSpec
 from torchrl_mega.campaign.state import (
@@ -176,12 +177,28 @@ def run_campaign(
 
     stop: list[int] = []
     launched: list[Path] = []
+    signalled: set[int] = set()
+    launching = threading.Event()
+    (runs_dir / STOP_FILE).unlink(missing_ok=True)  # (under the campaign's lock: an earlier runner's stop)
 
-    def on_signal(signum: int, frame: object) -> None:  # pass it on: each job checkpoints and exits
-        stop.append(signum)
+    def terminate_jobs() -> None:  # each running job checkpoints and exits
         for run_dir in launched:
-            if (pid := lock_holder(run_dir)) and pid != os.getpid():
+            if (pid := lock_holder(run_dir)) and pid != os.getpid() and pid not in signalled:
+                signalled.add(pid)
                 os.kill(pid, signal.SIGTERM)
+
+    def keep_terminating() -> None:  # a job that took its run's lock after the signal is stopped too
+        while launching.is_set():
+            terminate_jobs()
+            time.sleep(0.5)
+
+    def on_signal(signum: int, frame: object) -> None:
+        first = not stop
+        stop.append(signum)
+        (runs_dir / STOP_FILE).write_text(f"{signum}\n")  # jobs the launcher has not started yet skip
+        terminate_jobs()
+        if first:
+            threading.Thread(target=keep_terminating, daemon=True).start()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     tried: dict[str, int] = {}
@@ -208,12 +225,14 @@ def run_campaign(
                     tried[s.spec.name] = tried.get(s.spec.name, 0) + 1
                     note(f"{how} {s.spec.name}" + (f" ({s.state})" if s.state in (LOST, FAILED) else ""))
                 launched[:] = [runs_dir / s.spec.name for s in todo]
+                launching.set()
                 try:
                     returns = _launch(jobs, list(launcher), runs_dir)
                 except Exception as err:  # e.g. joblib's TerminatedWorkerError: a job was killed
                     note(f"launch ended early ({type(err).__name__}: {str(err).splitlines()[0][:200]})")
                     continue
                 finally:
+                    launching.clear()
                     sync.sync()
                 for s, ret in zip(todo, returns, strict=True):
                     code = getattr(ret, "return_value", None)

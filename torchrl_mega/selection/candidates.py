@@ -24,6 +24,7 @@ ENV_GOAL_KEY: NestedKey = DEFAULT_KEYS.env_goal
 __all__ = [
     "BEHAVIOURAL_GOAL_KEY",
     "ENV_GOAL_KEY",
+    "flat_recent",
     "NEXT_ACHIEVED_KEY",
     "next_achieved_key",
     "num_stored",
@@ -145,6 +146,20 @@ def sample_stored(
     index = stored_index(replay, num, device=values[0].device)
     out = tuple(v[index].to(device) if device is not None else v[index] for v in values)
     return out[0] if single else out
+
+
+def flat_recent(recent: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """The valid entries of ``recent`` ``[n, L, G]`` (row ``i``: its first ``lengths[i]``) as ``[M, G]``,
+    row by row.
+
+    Example:
+        >>> import torch
+        >>> recent = torch.arange(12.0).reshape(2, 3, 2)
+        >>> flat_recent(recent, torch.tensor([1, 2])).tolist()
+        [[0.0, 1.0], [6.0, 7.0], [8.0, 9.0]]
+    """
+    keep = torch.arange(recent.shape[1], device=recent.device)[None] < lengths[:, None].to(recent.device)
+    return recent[keep]
 
 
 def sample_with_recent(

@@ -24,6 +24,7 @@ from torchrl_mega.density import DensityModel, KDEDensity, OnlineDensityModel
 from torchrl_mega.keys import DEFAULT_KEYS, GoalKeys
 from torchrl_mega.selection.base import GoalSelector
 from torchrl_mega.selection.candidates import (
+    flat_recent,
     next_achieved_key,
     num_stored,
     sample_candidates,
@@ -286,14 +287,6 @@ class ReplayDensity(nn.Module):
 
 
 # -- choosing among valid candidates ----------------------------------------------------------------------
-def _flat_recent(recent: torch.Tensor | None, lengths: torch.Tensor | None) -> torch.Tensor | None:
-    """The valid entries of ``recent`` ``[n, L, G]`` (row ``i``: its first ``lengths[i]``) as ``[M, G]``."""
-    if recent is None or lengths is None:
-        return None
-    keep = torch.arange(recent.shape[1], device=recent.device)[None] < lengths[:, None].to(recent.device)
-    return recent[keep]
-
-
 def masked_argmin(scores: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """Index of the lowest score among the valid entries of each row (``[n, N] -> [n]``)."""
     return scores.masked_fill(~valid, math.inf).argmin(-1)
@@ -474,8 +467,9 @@ class CandidateSelector(GoalSelector):
             # The reference fits the density model once before the very first selection, so MEGA never
             # picks uniformly for want of a fit; the goals of the episodes that just ended count as stored.
             # Gradients on: selection runs under no_grad (here and in collectors), a flow or RND fit trains.
+            just_ended = flat_recent(recent, recent_lengths) if has_recent else None
             with torch.enable_grad():
-                self.density.fit(extra=_flat_recent(recent, recent_lengths))
+                self.density.fit(extra=just_ended)
         elif self.density is not None:
             self.density.warn_if_stale()  # no optimization_step calls: the model would stay as first fitted
         goals = sample_candidates(

@@ -17,6 +17,7 @@ from torchrl.envs.transforms.utils import _get_reset
 from torchrl_mega.envs.goal_env import check_sparse_reward, require_entries
 from torchrl_mega.keys import GoalKeys, resolve
 from torchrl_mega.selection.base import GoalSelector
+from torchrl_mega.selection.candidates import flat_recent
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
@@ -310,8 +311,7 @@ class GoalSelectionTransform(Transform):
         if flat.shape[0] != goals.shape[0]:
             return None, None, None
         ended, ended_lengths = goals[flat, : max(self._longest_bound, 1)], lengths[flat]
-        keep = torch.arange(ended.shape[1], device=ended.device) < ended_lengths[:, None]
-        pool = ended[keep]  # [sum of lengths, G], env by env
+        pool = flat_recent(ended, ended_lengths)  # [sum of lengths, G], env by env
         behavioural = None
         if goal is not None:
             pursued = goal.reshape(-1, goal.shape[-1]).to(pool.device)[flat]
