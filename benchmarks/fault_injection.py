@@ -38,6 +38,7 @@ Exits 1 if any check fails, 2 if a mode needs strace and it is not installed.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import random
@@ -49,6 +50,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -165,28 +167,23 @@ def _main_calls(trace: Path) -> list[tuple[str, str]]:
 
 
 def _aim(
+    launch: Callable[..., tuple[subprocess.Popen, Any]],
     run_dir: Path,
     workdir: Path,
-    index: int,
-    fresh: bool,
-    steps: int,
-    overrides: list[str],
     mode: str,
     rng: random.Random,
 ) -> tuple[str, int] | None:
-    """Where a strace trial kills: the same process is first run to its end on a copy of the run directory
-    (the probe), traced; one of its ``mode`` calls on the run's own files is drawn (for ``unlink``, on its
-    checkpoints) and returned as ``(system call, N)``: the Nth such call of a process that starts from the
-    same state is that one. ``None`` if the probe made none."""
-    probe = workdir / "probe" / f"run{index}"
+    """Where a strace trial kills: the trial's process (``launch(run dir, strace=, tag=)``) is first run to
+    its end on a copy of the run directory (the probe), traced; one of its ``mode`` calls on the run's own
+    files is drawn (for ``unlink``, on its checkpoints) and returned as ``(system call, N)``: the Nth such
+    call of a process that starts from the same state is that one. ``None`` if the probe made none."""
+    probe = workdir / "probe" / run_dir.name
     shutil.rmtree(probe.parent, ignore_errors=True)
     probe.parent.mkdir(parents=True)
     if run_dir.exists():  # (a fresh start may find what a run killed before its first checkpoint left)
         shutil.copytree(run_dir, probe, symlinks=True)
-    trace = workdir / "traces" / f"{index:03d}.probe.trace"
-    proc, out = _launch(
-        probe, workdir, index, fresh, steps, overrides, _strace(trace, SYSCALLS[mode]), "probe"
-    )
+    trace = workdir / "traces" / f"{probe.name}.probe.trace"
+    proc, out = launch(probe, strace=_strace(trace, SYSCALLS[mode]), tag="probe")
     try:
         proc.wait()
     finally:
@@ -504,7 +501,10 @@ def run_faults(
         before = _entries(run_dir / "checkpoints")
         strace, trace = None, workdir / "traces" / f"{index:03d}.trace"
         if trial.mode in SYSCALLS:
-            aim = _aim(run_dir, workdir, index, fresh, steps, overrides, trial.mode, rng)
+            launch = functools.partial(
+                _launch, workdir=workdir, index=index, fresh=fresh, steps=steps, overrides=overrides
+            )
+            aim = _aim(launch, run_dir, workdir, trial.mode, rng)
             if aim is not None:
                 trial.syscall, trial.n = aim
                 strace = _strace(trace, (trial.syscall,), inject=trial.n)
