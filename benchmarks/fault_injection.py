@@ -14,7 +14,8 @@ it with ``train.py resume=<run dir>`` and kills that too. The kills cycle throug
   the Nth such system call of the process. N comes from the process's own calls: the same command is first
   run to its end on a copy of the run directory under strace (the probe), and one of its calls on the run's
   files (for ``unlink``, on its checkpoints) is drawn: the kill lands exactly at a commit rename, a pointer
-  swap, a log truncation, a sync or a removal.
+  swap, a log truncation, a sync or a removal. Where the probe made no such call, the kill falls back to a
+  moment inside the next save, as ``checkpoint``.
 
 Trials go on until ``--kills`` kills have landed (a process that ends first does not count; at most twice
 as many trials), then a last one runs to the end.
@@ -564,7 +565,7 @@ def format_table(trials: list[Trial]) -> str:
     kills = [t for t in trials if t.mode != "final" and t.cut != "ran to the end"]
     inside = sum(t.cut in ("checkpoint write", "old checkpoint removal", "pointer swap") for t in kills)
     after = sum(t.cut == "just after a commit" for t in kills)
-    injected = Counter(t.mode for t in kills if t.mode in SYSCALLS)
+    injected = Counter(t.mode for t in kills if t.mode in SYSCALLS and t.syscall)  # (not: no call to aim at)
     failed = [t for t in trials if not t.ok]
     lines.append("")
     lines.append(
