@@ -1,0 +1,4 @@
+- +experiment=cpu_pointmaze
+- selector=minq
+- seed=0
+- train.progress=false
