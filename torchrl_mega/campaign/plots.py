@@ -68,7 +68,9 @@ def draw_figure(campaign: Campaign, figure: Figure, results_dir: str | Path) -> 
     results_dir = Path(results_dir)
     ncols = min(len(figure.metrics), 3)
     nrows = math.ceil(len(figure.metrics) / ncols)
-    fig = MplFigure(figsize=(4.6 * ncols, 3.4 * nrows + 0.9), layout="constrained")
+    # one legend column per panel column (long labels: wider would be cut off), and height for its rows
+    legend_rows = math.ceil(len(figure.methods) / ncols)
+    fig = MplFigure(figsize=(4.6 * ncols, 3.4 * nrows + 0.5 + 0.22 * legend_rows), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     handles, labels = {}, {}
     for i, name in enumerate(figure.methods):
@@ -124,7 +126,7 @@ def draw_figure(campaign: Campaign, figure: Figure, results_dir: str | Path) -> 
         list(handles.values()),
         [labels[n] for n in handles],
         loc="outside lower center",
-        ncols=min(len(handles), 3),
+        ncols=min(len(handles), ncols),
         frameon=False,
         fontsize="small",
     )
