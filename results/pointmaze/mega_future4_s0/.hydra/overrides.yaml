@@ -1,0 +1,9 @@
+- +experiment=cpu_pointmaze_solve
+- train.stop_at_success=true
+- train.checkpoint_every=50000
+- train.progress=false
+- torch_threads=1
+- agent.compile=true
+- selector=mega
+- ablation=no_rfaab
+- seed=0
