@@ -85,11 +85,17 @@ def test_second_process_on_a_run_directory_is_refused(tmp_path):
         pass
 
 
-def test_final_evaluation_is_logged_once(tmp_path):
-    # total_steps a multiple of eval_every: the loop's evaluation at the last step is the final one
+def _train_script():
+    """``train.py`` as a module, to call its ``train`` in this process."""
     spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    return module
+
+
+def test_final_evaluation_is_logged_once(tmp_path):
+    # total_steps a multiple of eval_every: the loop's evaluation at the last step is the final one
+    module = _train_script()
     cfg, run_dir, _ = setup_run(_compose(TINY), tmp_path / "run", TINY)
     module.train(cfg, run_dir)
     scalars = run_dir / "logs" / "scalars"
@@ -109,9 +115,7 @@ def _rows(path: Path) -> dict[int, float]:
 def test_a_resumed_run_logs_the_episode_window_it_was_saved_with(tmp_path):
     # 4 envs of 50-step episodes: 4 end at env steps 200 and 400 each, none between the checkpoint at 400
     # and the row at 500: that row's intrinsic_success_last10 is the saved window's mean, not missing
-    spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _train_script()
     first = [*TINY, "selector=mega"]
     cfg, run_dir, _ = setup_run(_compose(first), tmp_path / "run", first)
     module.train(cfg, run_dir)
