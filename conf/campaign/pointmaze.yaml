@@ -1,6 +1,6 @@
 # Every PointMaze claim of the paper at CPU scale (+experiment=cpu_pointmaze_solve: 2 x 256 networks,
-# batch 512 every 2 env steps, 1M env steps: about 3 hours of one core per run on a fast CPU, 7 to 14 on a slow
-# one (docs/RESULTS.md, "agent.compile=true"); a run that meets the success rule stops early):
+# batch 512 every 2 env steps, 1M env steps: about 3 hours of one core per run on a fast CPU, 7 (alone) to 23
+# (shared) on a slow one, docs/RESULTS.md "agent.compile=true"; a run that meets the success rule stops early):
 #   python -m torchrl_mega.campaign pointmaze           # run (again: resumes, skips what is finished)
 #   python -m torchrl_mega.campaign pointmaze status    # every run's state
 #   python -m torchrl_mega.campaign pointmaze plot      # the figures, from results/pointmaze alone
