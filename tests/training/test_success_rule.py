@@ -4,11 +4,14 @@ logged speed of a resumed run."""
 import json
 import time
 
+import numpy as np
 import pytest
+import scipy.stats
 import torch
 from tensordict import TensorDict
 
 from tests.training.test_train import SHORT_EPISODES, run
+from torchrl_mega.envs.pointmaze import cell_of
 from torchrl_mega.plotting.coverage import achieved_goals, cells_reached_by_step
 from torchrl_mega.plotting.runs import read_scalars
 from torchrl_mega.training import EpisodeStats, RunProgress, compose_config
@@ -52,12 +55,34 @@ def test_stop_at_success_ends_the_run_there_and_says_so(tmp_path):
     goals = achieved_goals(tmp_path / "run")
     assert len(goals) == 600 and cells.values[-1] == cells_reached_by_step(goals, [600])[0] >= 1
     assert (cells.values[1:] >= cells.values[:-1]).all()
+    # cell_entropy: the entropy of every stored achieved goal's cell histogram (scipy on the saved goals)
+    entropy = read_scalars(scalars / "cell_entropy.csv")
+    assert entropy.steps.tolist() == [200, 400, 600]
+    histogram = np.bincount(cell_of(goals), minlength=100)
+    assert entropy.values[-1] == pytest.approx(scipy.stats.entropy(histogram), abs=1e-6)
 
 
 def test_without_stop_at_success_the_run_makes_its_budget_and_records_when_it_solved(tmp_path):
     run([*POINTMAZE, "train.total_steps=800", f"hydra.run.dir={tmp_path}/run"], tmp_path)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert (summary["end"], summary["solved_at"], summary["env_steps"]) == ("budget", 600, 800)
+
+
+def test_cell_entropy_is_recounted_once_the_ring_overwrites_goals():
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from torchrl_mega.training import CellsReached
+
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(4))
+    cells = CellsReached()
+
+    def extend(*xy):
+        rb.extend(TensorDict({("next", "achieved_goal"): torch.tensor(xy, dtype=torch.float32)}, [len(xy)]))
+
+    extend([0.0, 0.0], [1.0, 0.0])
+    assert cells(rb) == {"cells_reached": 2.0, "cell_entropy": pytest.approx(np.log(2))}
+    extend([2.0, 0.0], [2.0, 0.0], [2.0, 0.0], [2.0, 0.0])  # the ring now holds cell 2 only
+    assert cells(rb) == {"cells_reached": 3.0, "cell_entropy": 0.0}  # reached cells stay counted
 
 
 def test_fetch_runs_log_no_cells(tmp_path):

@@ -88,6 +88,8 @@ METRIC_LABELS: dict[str, str] = {
     "intrinsic_success": "Intrinsic success rate",
     "intrinsic_success_last10": "Intrinsic success (last 10 episodes)",
     "ag_entropy": "Achieved-goal entropy",
+    "cells_reached": "Maze cells reached",
+    "cell_entropy": "Achieved-goal entropy over the cells (nats)",
     "omega_alpha": "OMEGA α",
     "omega_kl": "KL(p_dg || p_ag)",
     "cutoff": "Q cutoff",

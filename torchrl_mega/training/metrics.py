@@ -72,7 +72,13 @@ POINTMAZE_ID = "torchrl_mega/PointMaze-v0"
 
 
 class CellsReached:
-    """PointMaze: how many of the maze's 100 cells the stored achieved goals have reached so far.
+    """PointMaze: how many of the maze's 100 cells the stored achieved goals have reached so far, and the
+    entropy of their spread over the cells.
+
+    ``cell_entropy`` is the discrete entropy (nats, at most ln 100 = 4.61) of the stored achieved goals'
+    histogram over the cells: the same measure for every method, whatever density model (if any) its
+    selector fits, so that it compares exploration across selectors (the paper's "lower achieved goal
+    entropy" of the baselines, appendix C), where each selector's own ``ag_entropy`` does not.
 
     Counted incrementally: each call reads only the transitions stored since the previous one (all of them
     on the first call, e.g. after ``resume=``), so logging it costs a few microseconds per new transition.
@@ -92,10 +98,10 @@ class CellsReached:
         >>> goals = torch.tensor([[0.0, 0.0], [0.2, 0.1]])  # one cell
         >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): goals}, [2]))
         >>> cells(rb)
-        {'cells_reached': 1.0}
+        {'cells_reached': 1.0, 'cell_entropy': 0.0}
         >>> _ = rb.extend(TensorDict({("next", "achieved_goal"): torch.tensor([[3.0, 4.0]])}, [1]))
-        >>> cells(rb)
-        {'cells_reached': 2.0}
+        >>> cells(rb)  # two goals in one cell, one in another
+        {'cells_reached': 2.0, 'cell_entropy': 0.6365141682948128}
     """
 
     def __init__(self, key: NestedKey | None = None, keys: GoalKeys | None = None) -> None:
@@ -103,6 +109,7 @@ class CellsReached:
 
         self.key = next_achieved_key(keys, key)
         self.reached = torch.zeros(MAZE_SIZE * MAZE_SIZE, dtype=torch.bool)
+        self.counts = torch.zeros(MAZE_SIZE * MAZE_SIZE, dtype=torch.long)  # stored goals per cell
         self._seen = 0
 
     @torch.no_grad()
@@ -112,10 +119,23 @@ class CellsReached:
         n = len(replay)
         if n:
             full = n >= replay.storage.max_size  # the ring overwrites slots: new goals can be anywhere
-            new = stored(replay, self.key)[0 if full or n < self._seen else self._seen : n]
-            self.reached[cell_of(new.reshape(-1, new.shape[-1])).unique().cpu()] = True
+            start = 0 if full or n < self._seen else self._seen
+            if start == 0:
+                self.counts.zero_()
+            new = stored(replay, self.key)[start:n]
+            cells = cell_of(new.reshape(-1, new.shape[-1])).cpu()
+            self.counts += torch.bincount(cells, minlength=self.counts.numel())
+            self.reached |= self.counts > 0
             self._seen = n
-        return {"cells_reached": float(self.reached.sum())}
+        return {"cells_reached": float(self.reached.sum()), "cell_entropy": self.entropy()}
+
+    def entropy(self) -> float:
+        """The entropy (nats) of the stored goals' histogram over the cells (0 when none is stored)."""
+        total = self.counts.sum()
+        if not total:
+            return 0.0
+        p = self.counts[self.counts > 0].double() / total
+        return max(0.0, float(-(p * p.log()).sum()))  # max: no -0.0 for one cell
 
 
 def exploration_metrics(cfg: Any) -> Callable[[ReplayBuffer], dict[str, float]]:
