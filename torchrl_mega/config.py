@@ -158,6 +158,7 @@ class RNDConfig(DensityConfig):
     weight_decay: float = 1e-5
     activation: str = "gelu"  # or relu (the reference's code; density=rnd_reference)
     normalize: bool = True  # z-score the goals with running statistics (the reference: raw goals)
+    init: str = "default"  # PyTorch's Linear init, or orthogonal (the reference: orthogonal, zero biases)
 
 
 DENSITY_SCHEMAS: dict[str, type] = {"kde": KDEConfig, "flow": FlowConfig, "rnd": RNDConfig}

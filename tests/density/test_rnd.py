@@ -121,3 +121,21 @@ def test_density_rnd_reference_composes_the_reference_variant():
     assert isinstance(rnd, RNDDensity) and not rnd.normalize
     assert [type(m).__name__ for m in rnd.target] == ["Linear", "ReLU", "Linear"]
     assert int(cfg.density.fit_samples) == 256
+    assert_reference_init(rnd)
+
+
+def assert_reference_init(rnd):
+    # the reference: every Linear layer orthogonal (W W^T = I on the smaller side), zero bias
+    for net in (rnd.target, rnd.predictor):
+        for layer in (m for m in net if isinstance(m, torch.nn.Linear)):
+            w = layer.weight.detach()
+            gram = w @ w.T if w.shape[0] <= w.shape[1] else w.T @ w
+            torch.testing.assert_close(gram, torch.eye(gram.shape[0]), atol=1e-5, rtol=0)
+            assert torch.equal(layer.bias, torch.zeros_like(layer.bias))
+
+
+def test_the_reference_variant_is_initialised_as_the_reference_and_the_default_is_not():
+    assert_reference_init(RNDDensity.reference(2))
+    assert not torch.equal(RNDDensity(2).target[0].bias, torch.zeros(256))  # PyTorch's default init
+    with pytest.raises(ValueError, match="init must be one of"):
+        RNDDensity(2, init="xavier")

@@ -152,6 +152,32 @@ def test_the_forced_fit_uses_the_pairs_of_episodes_that_just_ended():
     assert torch.allclose(selector.behavioural_density.mean, torch.tensor(0.5))  # on the handed-over pairs
 
 
+@pytest.mark.parametrize("stored", [0, 6])
+def test_eta_counts_the_transitions_of_the_episodes_that_just_ended(stored):
+    # The reference stores the ended episodes before it selects: eta = 1 / (stored + handed over), not
+    # 1 / stored (which made the first selection's eta 1).
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    torch.manual_seed(0)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    if stored:
+        goals = torch.rand(stored, 2)
+        rb.extend(TensorDict({"desired_goal": goals, ("next", "achieved_goal"): goals}, [stored]))
+    selector = make(rb, every=50)
+    achieved, behavioural = torch.rand(1, 30, 2), torch.rand(1, 30, 2)
+    start = torch.zeros(2, 2)
+    selector.select(
+        start, start, start, recent=achieved, recent_lengths=torch.tensor([30]), recent_behavioural=behavioural
+    )
+    ctx = selector.last
+    q = ctx.extra["conditional"].numpy()
+    p = np.exp(log_density(selector.density.model, ctx.extra["achieved"]))
+    eta = 1.0 / (stored + 30)
+    dh = p * np.log(p) - (p + eta) * np.log(p + eta)
+    np.testing.assert_allclose(ctx.extra["score"].numpy(), (q * dh / eta).mean(-1), rtol=2e-3)
+
+
 def test_conditional_cadence_and_state(pointmaze_replay):
     selector = make(pointmaze_replay, every=3)
     refits = []

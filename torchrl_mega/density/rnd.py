@@ -4,8 +4,8 @@ RND (Burda et al., 2019) trains a predictor to match a fixed, randomly initialis
 prediction error is small on familiar inputs and large on novel ones. The paper's variant: target and
 predictor are 2-layer MLPs of 256 GELU units, the predictor trained online with SGD (lr 0.1, weight decay
 1e-5) on a batch of 256 buffer samples every optimisation step. The reference's code differs: one hidden
-layer of 256 ReLU units, 256 outputs, raw (not z-scored) goals (``RNDDensity.reference(dim)``,
-``density=rnd_reference``). It is not a density: it only ranks goals.
+layer of 256 ReLU units, 256 outputs, raw (not z-scored) goals, every Linear layer initialised orthogonally
+with zero bias (``RNDDensity.reference(dim)``, ``density=rnd_reference``). It is not a density: it only ranks goals.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ __all__ = ["RNDDensity"]
 
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"gelu": nn.GELU, "relu": nn.ReLU}
+INITS = ("default", "orthogonal")  # PyTorch's Linear init, or the reference's (orthogonal, zero bias)
 
 
 def _mlp(
@@ -55,6 +56,8 @@ class RNDDensity(OnlineDensityModel):
         weight_decay: SGD weight decay (paper: 1e-5).
         activation: ``"gelu"`` (the paper) or ``"relu"`` (the reference's code), or an ``nn.Module`` class.
         normalize: z-score inputs with running statistics (the reference's code: ``False``).
+        init: ``"default"`` (PyTorch's Linear init) or ``"orthogonal"`` (the reference's code: orthogonal
+            weights, zero biases), for the target and the predictor.
         eps: added to the running standard deviation.
         in_keys: the entry read by :meth:`forward`, default ``["achieved_goal"]``.
         out_keys: the entry written by :meth:`forward`, default ``["log_density"]``.
@@ -82,6 +85,7 @@ class RNDDensity(OnlineDensityModel):
         weight_decay: float = 1e-5,
         activation: str | type[nn.Module] = "gelu",
         normalize: bool = True,
+        init: str = "default",
         eps: float = 1e-4,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
@@ -91,14 +95,28 @@ class RNDDensity(OnlineDensityModel):
             if activation not in ACTIVATIONS:
                 raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
             activation = ACTIVATIONS[activation]
+        if init not in INITS:
+            raise ValueError(f"init must be one of {list(INITS)}, got {init!r}")
         self.target = _mlp(self.dim, hidden_features, out_features, activation).requires_grad_(False)
         self.predictor = _mlp(self.dim, hidden_features, out_features, activation)
+        if init == "orthogonal":
+            for layer in (*self.target, *self.predictor):
+                if isinstance(layer, nn.Linear):
+                    nn.init.orthogonal_(layer.weight)
+                    nn.init.zeros_(layer.bias)
         self.optimizer = torch.optim.SGD(self.predictor.parameters(), lr=lr, weight_decay=weight_decay)
 
     @classmethod
     def reference(cls, dim: int, **kwargs) -> RNDDensity:
-        """The reference code's RND: one hidden layer of 256 ReLU units, 256 outputs, raw goals."""
-        options = {"hidden_features": (256,), "out_features": 256, "activation": "relu", "normalize": False}
+        """The reference code's RND: one hidden layer of 256 ReLU units, 256 outputs, raw goals, orthogonal
+        weights and zero biases."""
+        options = {
+            "hidden_features": (256,),
+            "out_features": 256,
+            "activation": "relu",
+            "normalize": False,
+            "init": "orthogonal",
+        }
         return cls(dim, **{**options, **kwargs})
 
     def _error(self, z: torch.Tensor) -> torch.Tensor:

@@ -39,8 +39,10 @@ class EntropyGainSelector(CandidateSelector):
     candidate and the next ``K - 1`` of the flat list of all envs' candidates (wrapping around);
     ``q(g'_i | g_j)`` is normalised over those ``K`` (so ``p_bg(g_j)``, constant in ``i``, cancels; it is
     computed to follow the appendix). The gain is ``mean_i q(g'_i|g_j) dH(p_ag(g'_i)) / eta`` with
-    ``dH(p) = p log p - (p + eta) log(p + eta)``, ``eta = 1 / (number of stored transitions)`` and ``p_ag``
-    the achieved-goal density model's density (the KDE's, in its z-scored space); for small ``eta``,
+    ``dH(p) = p log p - (p + eta) log(p + eta)``, ``eta = 1 / (number of stored transitions)``, counting
+    those of the episodes that have just ended (handed over as ``recent``: the reference has stored them
+    before it selects), and ``p_ag`` the achieved-goal density model's density (the KDE's, in its z-scored
+    space); for small ``eta``,
     ``dH / eta ~ -1 - log p``, the expected surprise of what pursuing a candidate achieves. Computed in
     float64.
 
@@ -122,6 +124,7 @@ class EntropyGainSelector(CandidateSelector):
         self.behavioural_density = KDEDensity(kernel=kernel, bandwidth=bandwidth).to(device)
         self.joint_density = KDEDensity(kernel=kernel, bandwidth=bandwidth).to(device)
         self._recent_pairs: tuple[torch.Tensor, torch.Tensor] | None = None  # during select() only
+        self._pending = 0  # during select(): the handed-over transitions of episodes that just ended
 
     @property
     def conditional_fitted(self) -> bool:
@@ -140,6 +143,8 @@ class EntropyGainSelector(CandidateSelector):
         each of ``recent``'s achieved goals) lets the forced first fit of the conditional use those pairs."""
         recent, lengths = kwargs.get("recent"), kwargs.get("recent_lengths")
         self._recent_pairs = None
+        # eta counts them too: the reference has stored the ended episodes before it selects
+        self._pending = 0 if recent is None or lengths is None else int(lengths.sum())
         if recent is not None and recent_behavioural is not None and recent.shape[0] == 1:
             length = int(lengths.reshape(-1)[0])
             self._recent_pairs = (recent_behavioural[0, :length], recent[0, :length])
@@ -147,6 +152,7 @@ class EntropyGainSelector(CandidateSelector):
             return super().select(*args, **kwargs)
         finally:
             self._recent_pairs = None
+            self._pending = 0
 
     @torch.no_grad()
     def fit_conditional(self, extra: tuple[torch.Tensor, torch.Tensor] | None = None) -> bool:
@@ -188,7 +194,7 @@ class EntropyGainSelector(CandidateSelector):
         log_bg = self.behavioural_density.log_prob(goals).unsqueeze(-1)
         q = torch.softmax((log_joint - log_bg).double(), -1)
         p = self.density.log_prob(achieved.reshape(-1, achieved.shape[-1])).double().exp()
-        eta = 1.0 / max(num_stored(self.replay), 1)
+        eta = 1.0 / max(num_stored(self.replay) + self._pending, 1)
         score = expected_entropy_gain(q, p.reshape(*achieved.shape[:-2], k), eta) / (k * eta)
         return score, q
 

@@ -61,6 +61,7 @@ DENSITIES: dict[str, Callable[[Any, int], DensityModel]] = {
         weight_decay=cfg.weight_decay,
         activation=cfg.activation,
         normalize=cfg.normalize,
+        init=cfg.init,
     ),
 }
 

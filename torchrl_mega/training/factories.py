@@ -26,7 +26,7 @@ from torchrl_mega.agent import (
 from torchrl_mega.agent.agent import UPDATE_ORDERS
 from torchrl_mega.agent.loss import TD3_CONVENTIONS
 from torchrl_mega.config import check_config
-from torchrl_mega.density.rnd import ACTIVATIONS
+from torchrl_mega.density.rnd import ACTIVATIONS, INITS
 from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
 from torchrl_mega.replay import MEPSampler, RFAABRatios, RFAABSampler, RFAABWriter
 from torchrl_mega.selection import GoalSelectionTransform, GoalSelector
@@ -317,6 +317,7 @@ _CHOICES = {
     "agent.update_order": UPDATE_ORDERS,
     "agent.convention": TD3_CONVENTIONS,
     "density.activation": tuple(ACTIVATIONS),
+    "density.init": INITS,
 }
 # what train.py can return to a sweeper (its run summary's keys)
 OBJECTIVES = ("test_success", "best_test_success", "mean_test_success")
