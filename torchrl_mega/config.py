@@ -269,8 +269,9 @@ class TrainLoopConfig:
     progress: bool = True  # tqdm bar
     timing: bool = False  # log each phase's share of the wall time (time_share_env, _optimisation, ...)
     objective: str = "test_success"  # what train.py returns to sweepers: test_success, best_ / mean_...
-    # The paper's success rule: test success >= success_threshold on success_evals consecutive evaluations
-    # (the summary's solved_at); stop_at_success=true ends the run there instead of at total_steps
+    # This project's success rule (neither the paper nor the reference stops a run early): test success >=
+    # success_threshold on success_evals consecutive evaluations (the summary's solved_at);
+    # stop_at_success=true ends the run there instead of at total_steps
     stop_at_success: bool = False
     success_threshold: float = 0.9
     success_evals: int = 3

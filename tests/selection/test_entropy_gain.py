@@ -168,7 +168,12 @@ def test_eta_counts_the_transitions_of_the_episodes_that_just_ended(stored):
     achieved, behavioural = torch.rand(1, 30, 2), torch.rand(1, 30, 2)
     start = torch.zeros(2, 2)
     selector.select(
-        start, start, start, recent=achieved, recent_lengths=torch.tensor([30]), recent_behavioural=behavioural
+        start,
+        start,
+        start,
+        recent=achieved,
+        recent_lengths=torch.tensor([30]),
+        recent_behavioural=behavioural,
     )
     ctx = selector.last
     q = ctx.extra["conditional"].numpy()

@@ -8,11 +8,13 @@
     seeds: [[0], [1, 2]]                     # priority stages: every method's seed 0 first, then 1 and 2
     methods:
       - {name: mega, label: MEGA, overrides: [selector=mega]}
+      - {name: minq, label: MinQ, overrides: [selector=minq], priority: 1}  # after every seed of priority 0
     figures:
       - {name: figure3, title: ..., methods: [mega], metrics: [test_success]}
 
 Run ``<method>_s<seed>`` gets ``+experiment=<experiment>``, the campaign's overrides, the method's and
-``seed=<seed>``, in that order.
+``seed=<seed>``, in that order. Runs go by ``priority`` (a method's, default 0), then by seed stage, then in
+the order the methods are listed.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ class Method:
     name: str
     label: str
     overrides: tuple[str, ...]
+    priority: int = 0  # methods of a higher priority run after every seed of the lower ones
 
 
 @dataclass(frozen=True)
@@ -132,7 +135,7 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     Example:
         >>> campaign = load_campaign("pointmaze")
         >>> [run.name for run in campaign.runs[:3]], campaign.runs[0].overrides[0]
-        (['mega_s0', 'omega_s0', 'her_s0'], '+experiment=cpu_pointmaze_solve')
+        (['mega_s0', 'her_s0', 'omega_s0'], '+experiment=cpu_pointmaze_solve')
     """
     path = Path(name_or_path).expanduser()
     if not (path.suffix in (".yaml", ".yml") and path.is_file()):
@@ -168,13 +171,19 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
         if entry["name"] in methods:
             raise CampaignError(f"{path}: method {entry['name']!r} is listed twice")
         overrides = _strings(entry.get("overrides"), f"{path}: methods[{i}].overrides")
-        methods[entry["name"]] = Method(entry["name"], str(entry.get("label", entry["name"])), overrides)
+        priority = entry.get("priority", 0)
+        if not isinstance(priority, int) or isinstance(priority, bool):
+            raise CampaignError(f"{path}: methods[{i}].priority must be an integer (0 first, default 0)")
+        label = str(entry.get("label", entry["name"]))
+        methods[entry["name"]] = Method(entry["name"], label, overrides, priority)
     if not methods:
         raise CampaignError(f"{path}: no methods")
     runs = [
         RunSpec(f"{m.name}_s{seed}", m, seed, (*base, *m.overrides, f"seed={seed}"))
+        for priority in sorted({m.priority for m in methods.values()})
         for stage in stages
         for m in methods.values()
+        if m.priority == priority
         for seed in stage
     ]
     if len({r.name for r in runs}) != len(runs):

@@ -5,7 +5,8 @@ prediction error is small on familiar inputs and large on novel ones. The paper'
 predictor are 2-layer MLPs of 256 GELU units, the predictor trained online with SGD (lr 0.1, weight decay
 1e-5) on a batch of 256 buffer samples every optimisation step. The reference's code differs: one hidden
 layer of 256 ReLU units, 256 outputs, raw (not z-scored) goals, every Linear layer initialised orthogonally
-with zero bias (``RNDDensity.reference(dim)``, ``density=rnd_reference``). It is not a density: it only ranks goals.
+with zero bias (``RNDDensity.reference(dim)``, ``density=rnd_reference``). It is not a density: it only
+ranks goals.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ def evaluate(
         episodes: number of episodes (rounded up to a multiple of the env's batch size).
         max_steps: episode length.
         success: ``"final"``: success of the last step (Fetch tasks, as in the paper); ``"any"``: success at
-            any step (the mazes, whose evaluation episodes end on success).
+            any step (the mazes; episodes run their full length either way, as the reference's).
 
     Returns:
         ``{"test_success": ..., "test_episodes": ...}``.

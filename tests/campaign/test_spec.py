@@ -1,0 +1,47 @@
+"""Campaign files: the run order (priority, seed stage, method order) and the shipped campaigns."""
+
+import pytest
+
+from torchrl_mega.campaign import CampaignError, load_campaign
+
+
+def write(tmp_path, text):
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_runs_go_by_priority_then_seed_stage_then_method_order(tmp_path):
+    path = write(
+        tmp_path,
+        """
+seeds: [[0], [1]]
+methods:
+  - {name: late, overrides: [selector=minq], priority: 1}
+  - {name: a, overrides: [selector=mega]}
+  - {name: b, overrides: [selector=env]}
+""",
+    )
+    runs = [r.name for r in load_campaign(path).runs]
+    assert runs == ["a_s0", "b_s0", "a_s1", "b_s1", "late_s0", "late_s1"]
+
+
+def test_a_priority_that_is_not_an_integer_is_one_line(tmp_path):
+    path = write(tmp_path, "methods:\n  - {name: a, priority: high}\n")
+    with pytest.raises(CampaignError, match=r"methods\[0\].priority must be an integer"):
+        load_campaign(path)
+
+
+def test_the_pointmaze_campaign_runs_the_eight_to_750k_first():
+    campaign = load_campaign("pointmaze")
+    eight = ["mega", "her", "omega", "mega_no_go_explore", "mega_no_cutoff", "mega_future4", "mega_rnd"]
+    eight.append("mega_flow")
+    names = [r.name for r in campaign.runs]
+    assert names[:16] == [f"{m}_s0" for m in eight] + [f"{m}_s1" for m in eight]
+    assert all("train.total_steps=750000" in r.overrides for r in campaign.runs)
+
+
+def test_the_exploration_campaign_is_27_runs_of_cpu_pointmaze_to_150k():
+    campaign = load_campaign("pointmaze_explore")
+    assert len(campaign.runs) == 27 and campaign.runs[0].overrides[0] == "+experiment=cpu_pointmaze"
+    assert "cell_entropy" in campaign.figures[-1].metrics
