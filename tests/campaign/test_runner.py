@@ -232,19 +232,13 @@ def test_bad_campaign_input_is_one_line(tmp_path, campaign):
 def test_the_pointmaze_campaign_lists_every_run_in_priority_order():
     campaign = load_campaign("pointmaze")
     names = [r.name for r in campaign.runs]
-    first = ["mega", "omega", "her", "mega_future4", "mega_no_cutoff", "mega_no_go_explore", "mega_flow"]
-    first += [
-        "mega_rnd",
-        "diverse",
-        "achieved",
-        "minq",
-        "goaldisc",
-        "mep",
-        "entropy_gain",
-        "omega_entropy_gain",
+    first = ["mega", "her", "omega", "mega_no_go_explore", "mega_no_cutoff", "mega_future4", "mega_rnd"]
+    first.append("mega_flow")
+    later = ["diverse", "achieved", "minq", "goaldisc", "mep", "entropy_gain", "omega_entropy_gain"]
+    expected = [f"{m}_s{s}" for s in (0, 1, 2) for m in first] + [
+        f"{m}_s{s}" for s in (0, 1, 2) for m in later
     ]
-    assert names[: len(first)] == [f"{m}_s0" for m in first]
-    assert names[len(first) :] == [f"{m}_s{s}" for m in first for s in (1, 2)]
+    assert names == expected
     mep = campaign.run("mep_s0").overrides
     assert "selector=env" in mep and "train.mep=true" in mep and "train.stop_at_success=true" in mep
     assert campaign.runs[0].overrides[0] == "+experiment=cpu_pointmaze_solve"
