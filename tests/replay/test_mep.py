@@ -29,7 +29,11 @@ def episode(ag: torch.Tensor, done_at_end: bool = True) -> TensorDict:
     done = torch.zeros(length, 1, dtype=torch.bool)
     done[-1] = done_at_end
     return TensorDict(
-        {"achieved_goal": ag[:-1], "observation": ag[:-1], "next": {"achieved_goal": ag[1:], "done": done}},
+        {
+            "achieved_goal": ag[:-1],
+            "observation": ag[:-1],
+            "next": {"achieved_goal": ag[1:], "observation": ag[1:], "done": done},
+        },
         [length],
     )
 

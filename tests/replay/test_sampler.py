@@ -168,3 +168,56 @@ def test_dumps_and_loads_keep_future_only(tmp_path):
     fresh = RFAABSampler("rfaab_1_4_3_1_1", reward)
     fresh.loads(tmp_path / "s")
     assert fresh.future_only
+
+
+# -- mistakes a new user makes: each a one-line error naming what was expected --------------------------
+def _maze_buffer(reward, steps=20):
+    """Two PointMaze envs (2-D goals, 20-step episodes) rolled out for ``steps`` steps."""
+    from torchrl_mega.envs import make_torchrl_goal_env
+
+    rb = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(1_000),
+        writer=RFAABWriter(),
+        sampler=RFAABSampler("rfaab_1_4_3_1_1", reward),
+        batch_size=64,
+    )
+    env = make_torchrl_goal_env("torchrl_mega/PointMaze-v0", num_envs=2, max_episode_steps=20)
+    env.set_seed(0)
+    rb.extend(env.rollout(steps, break_when_any_done=False))
+    return rb
+
+
+def test_another_envs_goal_env_reward_is_an_error_at_the_first_sample():
+    # FetchReach's compute_reward is a norm over the last dimension: on 2-D maze goals it would give rewards,
+    # a quarter of them wrong
+    rb = _maze_buffer(GoalEnvReward("FetchReach-v4"))
+    with pytest.raises(ValueError, match=r"GoalEnvReward\('FetchReach-v4'\) rewards 3-D goals, got 2-D"):
+        rb.sample()
+
+
+def test_a_reward_fn_of_three_arguments_is_refused_when_built():
+    def compute_reward(achieved_goal, goal, info):  # gymnasium's signature
+        return reward_fn(achieved_goal, goal)
+
+    with pytest.raises(TypeError, match=r"reward_fn\(achieved_goal, goal, info\) cannot be called as"):
+        RFAABSampler("future_4", compute_reward)
+    RFAABSampler("future_4", lambda ag, g, info=None: reward_fn(ag, g))  # a defaulted third one is fine
+
+
+def test_a_reward_fn_returning_numpy_is_an_error_naming_torch():
+    rb = _maze_buffer(lambda ag, g: reward_fn(ag, g).numpy())
+    with pytest.raises(TypeError, match=r"reward_fn returned a numpy.ndarray, not a torch.Tensor"):
+        rb.sample()
+
+
+def test_the_ratios_left_out_name_the_argument_order():
+    with pytest.raises(TypeError, match=r"got a function as its ratios.*RFAABSampler\(\"rfaab_1_4_3_1_1\""):
+        RFAABSampler(reward_fn)
+    assert RFAABSampler(reward_fn=reward_fn).ratios.name == "rfaab_1_4_3_1_1"
+
+
+def test_sampling_before_any_episode_ended_says_transitions_wait_for_their_episode():
+    rb = _maze_buffer(reward_fn, steps=10)  # 20-step episodes: none has ended
+    assert len(rb) == 0 and rb.writer.pending_transitions == 20
+    with pytest.raises(RuntimeError, match=r"when the episode ends.*pending_transitions"):
+        rb.sample()

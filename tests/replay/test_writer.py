@@ -49,11 +49,13 @@ def test_collector_batches_split_episodes_across_parallel_envs():
 
 
 def _toy_batch(n_envs, steps, lengths, start=0):
-    """Synthetic collector output: env e ends an episode every lengths[e] steps."""
+    """Synthetic collector output: env e ends an episode every lengths[e] steps (its first steps marked as
+    InitTracker does, so that the writer can tell its episodes continue across batches)."""
     t = torch.arange(start, start + steps)
     done = torch.stack([(t + 1) % length == 0 for length in lengths]).unsqueeze(-1)
+    is_init = torch.stack([t % length == 0 for length in lengths]).unsqueeze(-1)
     x = torch.stack([t.float() + 1000 * e for e in range(n_envs)]).unsqueeze(-1)
-    return TensorDict({"x": x, ("next", "done"): done}, [n_envs, steps])
+    return TensorDict({"x": x, "is_init": is_init, ("next", "done"): done}, [n_envs, steps])
 
 
 def test_wrap_restarts_at_episode_boundaries_and_keeps_future_valid():
@@ -191,3 +193,32 @@ def test_flattened_batches_are_refused():
         TensorDictReplayBuffer(storage=LazyTensorStorage(10), writer=RFAABWriter(num_envs=2)).extend(
             _toy_batch(3, 4, [3, 3, 3])
         )
+
+
+def test_a_writer_that_cannot_tell_a_restart_refuses_episodes_across_batches():
+    # The observation renamed (GoalKeys(observation="obs")), the env maker told, the writer not: it finds no
+    # is_init, no trajectory ids and no "observation", so it could not see that each env.rollout resets
+    # the envs (100-step episodes would be stored as 100, 100, 150, 150) or that a batch was flattened.
+    from torchrl_mega.keys import GoalKeys
+
+    keys = GoalKeys(observation="obs")
+    env = make_torchrl_goal_env("torchrl_mega/PointMaze-v0", num_envs=2, keys=keys, max_episode_steps=100)
+    env.set_seed(0)
+    blind = TensorDictReplayBuffer(storage=LazyTensorStorage(1_000), writer=RFAABWriter())
+    batch = env.rollout(150, break_when_any_done=False)
+    looked_for = r"'is_init' \(init_key\), \('collector', 'traj_ids'\) \(traj_key\), 'observation' with"
+    for wrong in (batch, batch.reshape(-1)):
+        with pytest.raises(ValueError, match=rf"cannot tell whether an env was reset.*{looked_for}"):
+            blind.extend(wrong)
+    assert len(blind) == 0 and blind.writer.pending_transitions == 0  # refused before anything is kept
+    # told the layout, it sees each rollout's reset and ends the unfinished episodes there
+    told = TensorDictReplayBuffer(storage=LazyTensorStorage(1_000), writer=RFAABWriter(keys=keys))
+    told.extend(batch)
+    told.extend(env.rollout(150, break_when_any_done=False))
+    lengths = torch.bincount(told[:]["episode"].flatten()).tolist()
+    assert sorted(lengths) == [50, 50, 100, 100, 100, 100]
+    # batches of whole episodes have nothing to stitch: stored without any of those entries
+    whole = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+    for k in range(2):
+        whole.extend(_toy_batch(2, 6, [3, 6], start=6 * k).exclude("is_init"))
+    assert torch.bincount(whole[:]["episode"].flatten()).tolist() == [3, 3, 6] * 2

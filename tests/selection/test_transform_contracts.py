@@ -156,6 +156,39 @@ def test_it_refuses_to_be_pickled_into_a_new_process(reward_fn):
     assert isinstance(pickle.loads(pickle.dumps(transform)), GoalSelectionTransform)
 
 
+def _mega_rollout(batched: bool, reward_fn) -> tuple[TransformedEnv, TensorDict]:
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(1_000))
+    selector = MEGASelector(rb, density=ReplayDensity(KDEDensity(), rb), num_candidates=10)
+    make = partial(make_torchrl_goal_env, ENV_ID, max_episode_steps=10)
+    env = (SerialEnv(1, make) if batched else make()).append_transform(
+        GoalSelectionTransform(selector, reward_fn)
+    )
+    env.set_seed(0)
+    torch.manual_seed(0)
+    move = lambda td: td.set("action", torch.sin(7 * td["observation"]))  # noqa: E731
+    return env, env.rollout(35, move, break_when_any_done=False)
+
+
+def test_on_an_unbatched_env_it_selects_as_for_a_batch_of_one(reward_fn):
+    # One env without a batch dimension (make_torchrl_goal_env(env_id)): every reset selects for it, as a
+    # SerialEnv of one would (it used to crash at the second reset with a broadcast error)
+    env, td = _mega_rollout(False, reward_fn)
+    assert td.batch_size == (35,)
+    check_env_specs(env)
+    one = _mega_rollout(True, reward_fn)[1].squeeze(0)
+    for key in (*STATE, ("next", "reward"), ("next", "goal_reached_count")):
+        assert torch.equal(td[key], one[key]), key
+    goal = td["desired_goal"]
+    assert torch.equal(goal[10:20], goal[10:11].expand(10, -1))  # fixed for the episode
+    assert bool((td["next", "achieved_goal"][:10] == goal[10]).all(-1).any())  # MEGA: a goal just achieved
+    assert not torch.equal(goal[10], td["env_goal"][10])
+
+
+def test_swapped_arguments_name_the_order(reward_fn):
+    with pytest.raises(TypeError, match=r"selector is a GoalEnvReward.*swapped: pass the GoalSelector first"):
+        GoalSelectionTransform(reward_fn, EnvGoalSelector())
+
+
 # -- upkeep ---------------------------------------------------------------------------------------------
 def _goals(n: int) -> TensorDict:
     return TensorDict({("next", "achieved_goal"): torch.randn(n, 2)}, [n])
@@ -176,14 +209,30 @@ def _select(selector: MEGASelector) -> list[str]:
 
 
 def test_a_density_never_refitted_while_the_buffer_grows_warns_once():
-    selector, rb = _mega(500)
-    assert _select(selector) == []  # the forced first fit, on 500 goals
-    rb.extend(_goals(4_500))
-    assert _select(selector) == []  # ten-fold, but under 10,000 goals: a warm-up looks like this
-    rb.extend(_goals(5_000))
-    (message,) = _select(selector)
-    assert "selector.optimization_step(step)" in message and "500 goals" in message
+    selector, rb = _mega(200)
+    assert _select(selector) == []  # the forced first fit, on the first 200 goals
+    rb.extend(_goals(1_799))
+    assert _select(selector) == []  # under ten-fold
+    rb.extend(_goals(1))
+    (message,) = _select(selector)  # ten-fold: 2,000 goals, not 10,200
+    assert "selector.optimization_step(step)" in message and "200 goals" in message
     assert _select(selector) == []  # once
+    small, rb = _mega(20)
+    _select(small)
+    rb.extend(_goals(979))
+    assert _select(small) == []  # fifty-fold, but under 1,000 goals
+    rb.extend(_goals(1))
+    assert len(_select(small)) == 1
+
+
+def test_a_refit_not_yet_due_does_not_warn():
+    selector, rb = _mega(200)
+    selector.density.fit_every = 1_000
+    _select(selector)
+    for step in range(1, 4):  # the loop calls optimization_step; the cadence has not come yet
+        rb.extend(_goals(1_000))
+        selector.optimization_step(step)
+    assert _select(selector) == []
 
 
 def test_upkeep_or_a_resumed_model_does_not_warn():

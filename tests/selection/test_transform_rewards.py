@@ -91,3 +91,16 @@ def test_components_built_without_the_pipelines_keys_name_the_entry_and_the_argu
     )
     with pytest.raises(KeyError, match=r"RFAABWriter: no entry \('next', 'end'\) .*done_key="):
         renamed_done.extend(env.rollout(3))
+
+
+def test_a_three_argument_or_numpy_reward_fn_is_a_one_line_error():
+    def compute_reward(achieved_goal, goal, info):  # gymnasium's signature
+        return reached_0_1(achieved_goal, goal) - 1
+
+    with pytest.raises(TypeError, match=r"GoalSelectionTransform: reward_fn\(achieved_goal, goal, info\)"):
+        GoalSelectionTransform(EnvGoalSelector(), compute_reward)
+    env = SerialEnv(2, lambda: make_torchrl_goal_env("FetchReach-v4"))
+    numpy_reward = lambda ag, g: (reached_0_1(ag, g) - 1).numpy()  # noqa: E731
+    env = env.append_transform(GoalSelectionTransform(EnvGoalSelector(), numpy_reward))
+    with pytest.raises(TypeError, match=r"reward_fn returned a numpy.ndarray, not a torch.Tensor"):
+        env.rollout(3)

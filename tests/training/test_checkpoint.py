@@ -99,8 +99,11 @@ def replay_at(step: int, capacity: int = 60) -> TensorDictReplayBuffer:
     for k in range(1, step + 1):
         done = torch.zeros(2, 5, 1, dtype=torch.bool)
         done[0, 4] = done[1, 2] = True
+        is_init = torch.zeros(2, 5, 1, dtype=torch.bool)  # episode starts, as InitTracker marks them
+        is_init[0, 0] = is_init[1, 3] = True
+        is_init[1, 0] = k == 1
         obs = (k + torch.arange(5.0))[None, :, None].expand(2, 5, 3)
-        replay.extend(TensorDict({"observation": obs, ("next", "done"): done}, [2, 5]))
+        replay.extend(TensorDict({"observation": obs, "is_init": is_init, ("next", "done"): done}, [2, 5]))
     return replay
 
 

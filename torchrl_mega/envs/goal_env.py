@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 from collections.abc import Sequence
 from typing import Any
 
@@ -242,7 +243,9 @@ class GoalEnvReward:
     The convention is read off the env itself: the reward of a goal against itself (achieved) and against a
     far one (not achieved). -1 / 0 (Fetch, this package's envs) needs no offset; 0 / 1 (gymnasium-robotics'
     mazes) gets ``offset = -1``. Any other pair, or an explicit ``offset`` that does not give -1 / 0, is a
-    one-line error naming ``offset`` (a wrong convention would otherwise call every step "reached").
+    one-line error naming ``offset`` (a wrong convention would otherwise call every step "reached"). Goals of
+    another size than the env's (``goal_dim``) are a one-line error too: a vectorised norm would compare a
+    maze's 2-D goals with Fetch's reward as readily as 3-D ones.
 
     Args:
         env_id: the gymnasium id (the env is made once, unwrapped, and kept for its reward).
@@ -284,6 +287,7 @@ class GoalEnvReward:
                 f"and a missed one's {missed + self.offset}, not 0 and -1: pass offset={-achieved} (or leave "
                 "it out)"
             )
+        self.goal_dim = int(goal.shape[-1])
         self._torch = self._takes_torch(goal)
 
     def _takes_torch(self, goal: np.ndarray) -> bool:
@@ -296,6 +300,13 @@ class GoalEnvReward:
         return isinstance(out, torch.Tensor)
 
     def __call__(self, achieved_goal: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        if achieved_goal.shape[-1] != self.goal_dim or goal.shape[-1] != self.goal_dim:
+            # a vectorised norm would happily compare goals of another env's size
+            raise ValueError(
+                f"GoalEnvReward({self.env_id!r}) rewards {self.goal_dim}-D goals, got "
+                f"{achieved_goal.shape[-1]}-D achieved goals and {goal.shape[-1]}-D goals: build it with the "
+                "id of the env the goals come from"
+            )
         shape = achieved_goal.shape[:-1]
         if self._torch:
             ag = achieved_goal.detach().reshape(-1, achieved_goal.shape[-1])
@@ -345,16 +356,47 @@ def require_entries(owner: str, present: Any, wanted: dict[str, NestedKey]) -> N
             )
 
 
-def check_sparse_reward(
-    reward_fn: Any, achieved: torch.Tensor, goal: torch.Tensor, reward: torch.Tensor, success_reward: float
-) -> None:
-    """Raises a one-line ``ValueError`` unless ``reward_fn`` follows the sparse convention the components
-    read: ``success_reward`` for an achieved goal, ``success_reward - 1`` for a missed one (0 / -1
-    by default).
+def check_reward_fn(owner: str, reward_fn: Any) -> None:
+    """Raises a one-line ``TypeError`` unless ``reward_fn`` can be called as ``reward_fn(achieved_goal,
+    goal)`` (checked on its signature, where it has one: a gymnasium ``compute_reward(achieved, desired,
+    info)`` would otherwise fail at its first call with a bare ``TypeError`` about ``info``).
 
-    Checked on the rewards of a first call (``reward``, for ``achieved`` and ``goal``) and on two probes from
-    its achieved goals: each against itself (achieved) and against a goal 1e3 away (missed). A 0 / 1 reward
-    would otherwise call every step "reached" (and terminal).
+    Example:
+        >>> check_reward_fn("MyModule", lambda ag, g: -(ag != g).any(-1).float())
+        >>> check_reward_fn("MyModule", lambda ag, g, info: -(ag != g).any(-1).float())
+        Traceback (most recent call last):
+        ...
+        TypeError: MyModule: reward_fn(ag, g, info) cannot be called as reward_fn(achieved_goal, goal): ...
+    """
+    if not callable(reward_fn):
+        raise TypeError(
+            f"{owner}: reward_fn must be a function (achieved_goal, goal) -> reward, got a "
+            f"{type(reward_fn).__name__}: e.g. GoalEnvReward(env_id)"
+        )
+    try:
+        signature = inspect.signature(reward_fn)
+    except (TypeError, ValueError):  # a builtin without a signature: its first call tells
+        return
+    try:
+        signature.bind(None, None)
+    except TypeError:
+        raise TypeError(
+            f"{owner}: reward_fn{signature} cannot be called as reward_fn(achieved_goal, goal): wrap it "
+            "(e.g. lambda ag, g: compute_reward(ag, g, None)) or use GoalEnvReward(env_id)"
+        ) from None
+
+
+def check_sparse_reward(
+    reward_fn: Any, achieved: torch.Tensor, goal: torch.Tensor, reward: Any, success_reward: float
+) -> None:
+    """Raises a one-line error unless ``reward_fn`` returns one torch reward per goal in the sparse
+    convention the components read: ``success_reward`` for an achieved goal, ``success_reward - 1`` for a
+    missed one (0 / -1 by default).
+
+    Checked on the rewards of a first call (``reward``, for ``achieved`` and ``goal``; a ``TypeError`` if it
+    is not a tensor, e.g. NumPy's) and on two probes from its achieved goals: each against itself (achieved)
+    and against a goal 1e3 away (missed). A 0 / 1 reward would otherwise call every step "reached" (and
+    terminal).
 
     Example:
         >>> ag = torch.zeros(4, 2)
@@ -366,6 +408,18 @@ def check_sparse_reward(
         ...
         ValueError: reward_fn gives 1.0 for an achieved goal and 0.0 for a missed one, not 0.0 and -1.0 ...
     """
+    if not isinstance(reward, torch.Tensor):
+        kind = f"{type(reward).__module__}.{type(reward).__qualname__}".removeprefix("builtins.")
+        raise TypeError(
+            f"reward_fn returned a {kind}, not a torch.Tensor: return one (torch.as_tensor(...), on the "
+            "goals' device), or use GoalEnvReward(env_id), which wraps a NumPy compute_reward"
+        )
+    goals = achieved.shape[:-1].numel()
+    if reward.numel() != goals:
+        raise ValueError(
+            f"reward_fn returned rewards of shape {tuple(reward.shape)} for {goals} goals of shape "
+            f"{tuple(achieved.shape)}: return one reward per goal, [..., 1] or [...]"
+        )
     ag = achieved.detach().reshape(-1, achieved.shape[-1])[:8]
     achieved_reward = torch.as_tensor(reward_fn(ag, ag)).detach().float().flatten()
     missed_reward = torch.as_tensor(reward_fn(ag, ag + 1e3)).detach().float().flatten()

@@ -13,7 +13,12 @@ from tensordict.utils import unravel_key
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler, RandomSampler, Sampler
 from torchrl.data.replay_buffers.storages import Storage, TensorStorage
 
-from torchrl_mega.envs.goal_env import MissingEntryError, check_sparse_reward, require_entries
+from torchrl_mega.envs.goal_env import (
+    MissingEntryError,
+    check_reward_fn,
+    check_sparse_reward,
+    require_entries,
+)
 from torchrl_mega.keys import GoalKeys, resolve
 from torchrl_mega.replay.ratios import GROUPS, RFAABRatios
 from torchrl_mega.replay.writer import STEPS_LEFT_KEY
@@ -50,7 +55,9 @@ class RFAABSampler(Sampler):
     ``batch["td_error"] = ...; rb.update_tensordict_priority(batch)`` works as with the bare sampler.
 
     ``reward_fn`` must give ``success_reward`` (0) for an achieved goal and ``success_reward - 1`` (-1) for a
-    missed one: the first sample checks it (a 0 / 1 reward is a one-line error, not "always terminal").
+    missed one, as a torch tensor: the first sample checks it (a 0 / 1 reward is a one-line error, not
+    "always terminal"; so is a NumPy array); a function that cannot be called with two arguments (gymnasium's
+    ``compute_reward(achieved, desired, info)``) is refused when the sampler is built.
 
     Args:
         ratios: an :class:`RFAABRatios`, a name such as ``"rfaab_1_4_3_1_1"`` or ``"future_4"``, or five
@@ -118,8 +125,14 @@ class RFAABSampler(Sampler):
         future_only: bool = False,
     ) -> None:
         super().__init__()
+        if callable(ratios):  # RFAABSampler(reward_fn): the function landed in the ratios' place
+            raise TypeError(
+                "RFAABSampler(ratios, reward_fn) got a function as its ratios: pass the ratios first, e.g. "
+                'RFAABSampler("rfaab_1_4_3_1_1", reward_fn), or reward_fn=... alone for the default ratios'
+            )
         if reward_fn is None:
             raise ValueError("RFAABSampler needs a reward_fn(achieved_goal, goal) to recompute rewards")
+        check_reward_fn("RFAABSampler", reward_fn)
         self._checked: tuple[int, bool] | None = None  # (id of the storage checked, reward_fn checked)
         if sampler is not None and not isinstance(sampler, Sampler):
             raise TypeError(f"sampler must be a torchrl Sampler, got {type(sampler).__name__}")
@@ -177,7 +190,11 @@ class RFAABSampler(Sampler):
                 "RFAABSampler needs a 1-D tensor storage (LazyTensorStorage or LazyMemmapStorage)"
             )
         if len(storage) == 0:
-            raise RuntimeError("cannot sample from an empty replay buffer")
+            raise RuntimeError(
+                "RFAABSampler: the replay buffer holds no transition yet: RFAABWriter stores an episode's "
+                "transitions when the episode ends (done), and rb.writer.pending_transitions counts those "
+                "still waiting; sample once the first episodes have ended"
+            )
         self._check_storage(storage)
         index, info = self.sampler.sample(storage, batch_size)
         # Slice samplers return a 1-tuple of indices; their "batch_time" layout a [slices, time] index.
@@ -222,11 +239,12 @@ class RFAABSampler(Sampler):
                 source = torch.randint(n, (rows.numel(),), device=device, generator=self._rng)
                 goal[rows] = field(key, source).to(goal.dtype)
 
-        reward = self.reward_fn(next_achieved, goal).to(goal.dtype).reshape(batch_size, 1)
+        reward = self.reward_fn(next_achieved, goal)
         checked = self.__dict__.get("_checked")
         if not (checked and checked[1]):
             check_sparse_reward(self.reward_fn, next_achieved, goal, reward, self.success_reward)
             self._checked = (checked[0] if checked else -1, True)
+        reward = reward.to(goal.dtype).reshape(batch_size, 1)
         if self.terminate_on_success:
             terminated = reward >= self.success_reward
         else:

@@ -64,7 +64,10 @@ class RFAABWriter(Writer):
     :class:`~torchrl.envs.InitTracker`) is set, its trajectory id (``traj_key``) changed, or its observation
     is not the next observation of the env's last step (``continuity_keys``). The unfinished episode is then
     written as it stands, ended as truncated (its last ``("next", "done")`` and, where stored,
-    ``("next", "truncated")`` set), and the new steps start an episode of their own.
+    ``("next", "truncated")`` set), and the new steps start an episode of their own. A batch with none of
+    these entries (e.g. the observation renamed, ``keys=`` not passed) cannot be checked: it is refused (a
+    one-line error naming the entries looked for) unless it continues no episode across batches (every
+    env's last step done, no episode left from earlier batches).
 
     Batches must keep the ``[envs, time]`` layout of a collector or of ``env.rollout``. A flattened batch
     (``batch.reshape(-1)``, the usual TorchRL habit) or a ``[time, envs]`` one interleaves the episodes of
@@ -96,7 +99,7 @@ class RFAABWriter(Writer):
         init_key: the entry marking an episode's first step. Defaults to ``"is_init"`` (``InitTracker``).
         continuity_keys: entries whose ``"next"`` value at step ``t`` is their value at step ``t + 1``
             inside an episode. Defaults to the layout's ``observation``; those a batch lacks (or lacks under
-            ``"next"``) are not checked.
+            ``"next"``) are not checked (and with neither ``init_key`` nor ``traj_key``, see above).
         continue_pending: keep loaded unfinished episodes running. Defaults to ``False``.
 
     Example:
@@ -249,6 +252,7 @@ class RFAABWriter(Writer):
                 jumped[:, 0] = _differ(now[:, 0], last.to(now.device), 1)
             starts.append(jumped)
         if not starts:
+            self._refuse_unchecked(rows, done)
             return None
         start = starts[0]
         for more in starts[1:]:
@@ -263,6 +267,24 @@ class RFAABWriter(Writer):
         if not self._pending or len(self._pending) != shape[0]:
             return None
         return start[:, 0].cpu()
+
+    def _refuse_unchecked(self, rows: TensorDictBase, done: torch.Tensor) -> None:
+        """Raises where a batch that carries none of the entries that tell an env's restart would continue an
+        episode across batches (one unfinished before it, or one it leaves unfinished): the writer could not
+        tell a restarted env (``env.rollout``) or a flattened batch from one env's continuing steps."""
+        if not (any(self._pending) or not bool(done[:, -1].all())):
+            return  # only whole episodes: nothing to stitch
+        looked_for = [f"{self.init_key!r} (init_key)", f"{self.traj_key!r} (traj_key)"]
+        looked_for += [
+            f"{key!r} with {unravel_key(('next', key))!r} (continuity_keys)" for key in self.continuity_keys
+        ]
+        raise ValueError(
+            f"RFAABWriter cannot tell whether an env was reset between batches: the batch has none of "
+            f"{', '.join(looked_for)}, and an episode continues across batches (a restarted env or a "
+            "flattened batch would be stitched into it): name an entry your batches have, "
+            "keys=GoalKeys(observation=...) as for the other components, continuity_keys=[...], init_key= "
+            "or traj_key="
+        )
 
     def _remember_last(self, rows: TensorDictBase) -> None:
         present = set(rows.keys(True, True))

@@ -114,8 +114,9 @@ class ReplayDensity(nn.Module):
     Upkeep: the selector refits the model only when the training loop calls
     ``selector.optimization_step(step)`` (after every optimisation step). A model that has fallen far behind
     the buffer is stale: the buffer holds at least ``stale_growth`` (10) times as many goals as at the last
-    fit, and at least ``stale_min_goals`` (10,000: more goals than the configs' warm-ups store before the
-    first optimisation step). :meth:`warn_if_stale`, called at every selection, then warns once, naming
+    fit, and at least ``stale_min_goals`` (1,000), while no refit is coming (no :meth:`maybe_fit` since that
+    fit, or ``fit_every`` of them that did not fit: their steps never reach the cadence).
+    :meth:`warn_if_stale`, called at every selection, then warns once, naming
     ``selector.optimization_step(step)``.
 
     Args:
@@ -144,7 +145,7 @@ class ReplayDensity(nn.Module):
     """
 
     stale_growth: ClassVar[int] = 10  # the upkeep rule: see warn_if_stale
-    stale_min_goals: ClassVar[int] = 10_000
+    stale_min_goals: ClassVar[int] = 1_000
 
     def __init__(
         self,
@@ -174,6 +175,8 @@ class ReplayDensity(nn.Module):
         # goals the last fit drew from (stored and extra): not state, so that older checkpoints still load;
         # None after a load until the next fit or staleness check
         self.fitted_on: int | None = None
+        # maybe_fit calls since the last fit that did not fit (None: none since it), for warn_if_stale
+        self._calls_since_fit: int | None = None
         self._warned_stale = False
 
     @property
@@ -194,6 +197,8 @@ class ReplayDensity(nn.Module):
         fitted = on_cadence(step, self.fit_every) and num_stored(self.replay) > 0
         if fitted:
             self.fit()
+        else:
+            self._calls_since_fit = (self._calls_since_fit or 0) + 1
         if self.entropy_every > 0 and on_cadence(step, self.entropy_every) and self.fitted:
             self.entropy.fill_(float(self.estimate_entropy()))
         return fitted
@@ -215,6 +220,7 @@ class ReplayDensity(nn.Module):
         self.last_fit = self.model.fit(samples)
         self.fits += 1
         self.fitted_on = num_stored(self.replay) + (0 if extra is None else int(extra.shape[0]))
+        self._calls_since_fit = None
         return self.last_fit
 
     def warn_if_stale(self) -> bool:
@@ -224,20 +230,24 @@ class ReplayDensity(nn.Module):
         stored = num_stored(self.replay)
         if self.fitted_on is None:  # fitted elsewhere or loaded: count the growth from now
             self.fitted_on = stored
-        stale = stored >= max(self.stale_growth * self.fitted_on, self.stale_min_goals)
+        calls = self._calls_since_fit
+        no_refit_coming = calls is None or calls >= self.fit_every  # (else a refit is due within fit_every)
+        stale = no_refit_coming and stored >= max(self.stale_growth * self.fitted_on, self.stale_min_goals)
         if stale and not self._warned_stale:
             self._warned_stale = True
             warnings.warn(
                 f"the {type(self.model).__name__} density model was last fitted when the replay buffer held "
                 f"{self.fitted_on} goals and it now holds {stored}: call selector.optimization_step(step) "
-                f"after every optimisation step (it refits the model every {self.fit_every} steps); until "
-                "then the selector scores its candidates with this stale model",
+                f"after every optimisation step, step counting them (it refits the model when step is a "
+                f"multiple of {self.fit_every}); until then the selector scores its candidates with this "
+                "stale model",
                 stacklevel=2,
             )
         return stale
 
     def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
         self.fitted_on = None  # the loaded model was fitted on another buffer's contents
+        self._calls_since_fit = None
         super()._load_from_state_dict(*args, **kwargs)
 
     @torch.no_grad()

@@ -14,7 +14,7 @@ from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 from torchrl.envs.transforms.utils import _get_reset
 
-from torchrl_mega.envs.goal_env import check_sparse_reward, require_entries
+from torchrl_mega.envs.goal_env import check_reward_fn, check_sparse_reward, require_entries
 from torchrl_mega.keys import GoalKeys, resolve
 from torchrl_mega.selection.base import GoalSelector
 from torchrl_mega.selection.candidates import flat_recent
@@ -87,7 +87,8 @@ class GoalSelectionTransform(Transform):
 
     Where it goes: on the training env, in the training process, appended to the batched env
     (``TransformedEnv(SerialEnv(n, make_env), transform)``, the same over a ``ParallelEnv`` or the native
-    :class:`~torchrl_mega.envs.BatchedPointMazeEnv`), collected by a single-process collector. Built inside
+    :class:`~torchrl_mega.envs.BatchedPointMazeEnv`; a single env without a batch dimension works as a
+    batch of one), collected by a single-process collector. Built inside
     each sub-env of a ``SerialEnv`` / ``ParallelEnv`` it raises when the batched env is made, and it refuses
     to be sent to another process (a multiprocess collector): its selector reads the replay buffer that the
     training loop fills and learns from every env's episodes, and a copy in a worker would see neither.
@@ -100,7 +101,8 @@ class GoalSelectionTransform(Transform):
 
     Args:
         selector: the SELECT function.
-        reward_fn: ``(achieved_goal [n, G], goal [n, G]) -> reward [n, 1]`` with 0 meaning achieved.
+        reward_fn: ``(achieved_goal [n, G], goal [n, G]) -> reward [n, 1]`` (a torch tensor) with 0 meaning
+            achieved.
 
     Keyword Args:
         keys: the :class:`~torchrl_mega.keys.GoalKeys` layout the five keys below default from (the default
@@ -170,6 +172,14 @@ class GoalSelectionTransform(Transform):
         success_reward: float = 0.0,
         ended_episode_candidates: bool = True,
     ) -> None:
+        if not callable(getattr(selector, "select", None)):
+            swapped = "the arguments are swapped: " if callable(getattr(reward_fn, "select", None)) else ""
+            raise TypeError(
+                f"GoalSelectionTransform(selector, reward_fn): the selector is a {type(selector).__name__}, "
+                f"which has no select(); {swapped}pass the GoalSelector first, then the reward function, "
+                "e.g. GoalSelectionTransform(MEGASelector(rb, ...), GoalEnvReward(env_id))"
+            )
+        check_reward_fn("GoalSelectionTransform", reward_fn)
         goal_key = resolve(keys, "desired_goal", goal_key)
         env_goal_key = resolve(keys, "env_goal", env_goal_key)
         achieved_goal_key = resolve(keys, "achieved_goal", achieved_goal_key)
@@ -239,6 +249,8 @@ class GoalSelectionTransform(Transform):
 
     # -- episode boundaries --------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        if not tensordict_reset.batch_dims:  # an unbatched env: handled as a batch of one
+            return self._reset(tensordict.unsqueeze(0), tensordict_reset.unsqueeze(0)).squeeze(0)
         batch = tensordict_reset.batch_size
         new_env_goal = tensordict_reset.get(self.goal_key, None)
         if new_env_goal is None or self.observation_key not in tensordict_reset.keys(True, True):
@@ -335,6 +347,8 @@ class GoalSelectionTransform(Transform):
         self._longest_bound += 1
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if not next_tensordict.batch_dims:  # an unbatched env: handled as a batch of one
+            return self._step(tensordict.unsqueeze(0), next_tensordict.unsqueeze(0)).squeeze(0)
         goal = tensordict.get(self.goal_key)
         next_tensordict.set(self.env_goal_key, next_tensordict.get(self.goal_key))
         next_tensordict.set(self.goal_key, goal)
