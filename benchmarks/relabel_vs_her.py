@@ -31,18 +31,19 @@ def reward_from_goals(achieved: torch.Tensor, goal: torch.Tensor) -> torch.Tenso
 def episodes(n_episodes: int) -> TensorDict:
     shape = (n_episodes, T)
     ag = torch.randn(n_episodes, T + 1, GOAL)
+    obs = torch.randn(n_episodes, T + 1, OBS)  # next observation at t is the observation at t + 1
     done = torch.zeros(*shape, 1, dtype=torch.bool)
     done[:, -1] = True
     goal = torch.randn(n_episodes, 1, GOAL).expand(*shape, GOAL).clone()
     return TensorDict(
         {
-            "observation": torch.randn(*shape, OBS),
+            "observation": obs[:, :-1],
             "achieved_goal": ag[:, :-1],
             "desired_goal": goal,
             "env_goal": goal.clone(),
             "action": torch.randn(*shape, ACT),
             "next": {
-                "observation": torch.randn(*shape, OBS),
+                "observation": obs[:, 1:],
                 "achieved_goal": ag[:, 1:],
                 "desired_goal": goal,
                 "env_goal": goal.clone(),
