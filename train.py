@@ -220,7 +220,8 @@ def main(cfg: DictConfig) -> float:
         summary = finished.summary
     except RunStopped as stop:
         print(f"stopped: {stop}", file=sys.stderr)
-        stop.hand_over()  # to a launcher's own handler, if any (submitit's requeues the job)
+        if stop.previous is not _stopped_at_start:  # (ours is no launcher's: it says training never started)
+            stop.hand_over()  # to a launcher's own handler, if any (submitit's requeues the job)
         sys.exit(stop.exit_code)
     except (NonFiniteLossError, NonFiniteError) as err:
         print(f"error: {err}; {divergence_advice(run_dir, cfg.agent.lr)}", file=sys.stderr)

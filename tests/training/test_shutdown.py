@@ -214,3 +214,38 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path, resume):
     what = "resumed; its checkpoint is unchanged" if resume else "started; nothing to resume"
     assert proc.returncode == 128 + signal.SIGINT and stderr == f"stopped before training {what}\n"
     assert not (tmp_path / "run").exists()
+
+
+def test_ctrl_c_mid_training_prints_only_the_resume_command(tmp_path):
+    # issue 27.16: after the checkpoint line, the SIGINT was handed on to train.py's own start-up handler,
+    # which printed "stopped before training started; nothing to resume" as well
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            str(ROOT / "train.py"),
+            *ARGS,
+            "train.total_steps=1000000",
+            f"hydra.run.dir={run_dir}",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
+    log = run_dir / "logs" / "scalars" / "buffer_size.csv"
+    deadline = time.time() + 200
+    try:
+        while not log.exists() and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + signal.SIGINT and "Traceback" not in stderr, stderr[-2000:]
+    stopped = [line for line in stderr.splitlines() if "stopped" in line]
+    steps = _saved_steps(run_dir)
+    resume = f"continue with: python train.py resume={run_dir}"
+    assert stopped == [f"stopped: SIGINT at env step {steps}, checkpoint saved; {resume}"]
