@@ -68,6 +68,7 @@ from torchrl_mega.training import (
     make_timer,
     make_train_env,
     restore_training_state,
+    resume_episodes,
     save_checkpoint,
     setup_run,
     training_state,
@@ -104,14 +105,16 @@ def train(
         state = load_checkpoint(resume_from, replay)
         restore_training_state(state, **stateful)
         apply_resume_changes(cfg, agent=agent, progress=progress)  # a new learning rate, new cadences
-        replay.writer.end_pending_episodes()  # the envs restart: unfinished episodes end where they stopped
+        # the envs restart: the episodes they were in end where they stopped, and the envs' first ones where
+        # those would have ended (so that the buffer grows at the same env steps as had the run not stopped)
+        resume_episodes(train_env, replay.writer, cfg.env.max_episode_steps)
         train_env.set_seed(int(cfg.seed) + progress.env_steps)
     logger = make_logger(cfg, run_dir, progress.env_steps)  # drops rows logged after the checkpoint
 
     def checkpoint(last_batch: TensorDictBase) -> None:
         check_finite(agent, progress.env_steps, last_batch)  # diverged weights are never saved
         state = training_state(OmegaConf.to_container(cfg, resolve=True), **stateful)
-        save_checkpoint(run_dir, state, replay if cfg.train.checkpoint_replay and len(replay) else None)
+        save_checkpoint(run_dir, state, replay if cfg.train.checkpoint_replay else None)
 
     def log(values: dict[str, float]) -> None:
         check_finite(agent, progress.env_steps)

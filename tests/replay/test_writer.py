@@ -191,3 +191,33 @@ def test_flattened_batches_are_refused():
         TensorDictReplayBuffer(storage=LazyTensorStorage(10), writer=RFAABWriter(num_envs=2)).extend(
             _toy_batch(3, 4, [3, 3, 3])
         )
+
+
+def test_held_episodes_are_written_with_their_envs_next_episode_and_survive_a_checkpoint(tmp_path):
+    # issue 27.17: a resumed run holds the interrupted episodes back until its envs' first episodes end
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+    rb.extend(_toy_batch(2, 3, [4, 6]))  # 3 steps of each env's first episode: none ended
+    assert rb.writer.pending_lengths == [3, 3]
+    assert rb.writer.end_pending_episodes(hold=True).numel() == 0 and len(rb) == 0
+    rb.extend(_toy_batch(2, 2, [100, 100], start=50))  # the restarted envs: 2 steps, still running
+    assert rb.writer.pending_lengths == [5, 5] and rb.writer.pending_transitions == 10
+    rb.writer.dumps(tmp_path / "writer")  # (a stop here: the held and the unfinished episodes are saved)
+    state = rb.writer.state_dict()
+    for load in ("loads", "an older state dict"):
+        fresh = RFAABWriter()
+        if load == "loads":
+            fresh.loads(tmp_path / "writer")
+            assert fresh.pending_lengths == [5, 5]
+        else:  # from before hold existed: no held episodes
+            fresh.load_state_dict({k: v for k, v in state.items() if k != "held"})
+            assert fresh.pending_lengths == [2, 2]
+    done = torch.zeros(2, 3, 1, dtype=torch.bool)
+    done[0, 0] = True  # env 0's episode ends: its held one goes in first, then it
+    rb.extend(TensorDict({"x": torch.full((2, 3, 1), 99.0), ("next", "done"): done}, [2, 3]))
+    assert len(rb) == 3 + 3 and rb.writer.pending_lengths == [2, 3 + 2 + 3]
+    data = rb[:]
+    assert data["x"].flatten().tolist() == [0.0, 1.0, 2.0, 50.0, 51.0, 99.0]
+    assert data["episode_steps_left"].flatten().tolist() == [2, 1, 0, 2, 1, 0]  # two episodes
+    assert data["next", "done"].flatten().tolist() == [False, False, True, False, False, True]
+    rb.writer.end_pending_episodes()  # held or not, all of it now
+    assert len(rb) == 6 + 2 + 8 and rb.writer.pending_transitions == 0

@@ -286,3 +286,16 @@ def test_a_checkpoint_saved_before_the_episode_and_loss_windows_restores_them_em
     assert losses.flush() == {}
     with pytest.raises(KeyError):  # anything else a checkpoint must hold is still required
         restore_training_state({}, progress=progress)
+
+
+def test_a_replay_with_only_unfinished_episodes_is_saved(tmp_path):
+    # issue 27.17: before the first episodes end the storage is empty; the checkpoint held nothing of them
+    replay = tiny_replay()
+    done = torch.zeros(2, 5, 1, dtype=torch.bool)
+    replay.extend(TensorDict({"observation": torch.ones(2, 5, 3), ("next", "done"): done}, [2, 5]))
+    save_checkpoint(tmp_path, {"step": 1}, replay)
+    restored = tiny_replay()
+    load_checkpoint(find_checkpoint(tmp_path), restored)
+    assert len(restored) == 0 and restored.writer.pending_lengths == [5, 5]
+    restored.writer.end_pending_episodes()
+    assert len(restored) == 10 and restored[:]["observation"].eq(1).all()

@@ -1,15 +1,20 @@
 """What ``resume=`` restores and what a resuming command may change; finished runs say so."""
 
+import signal
+
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from tests.training.conftest import CONF, build
+from tests.training.test_logs import _train_script
 from torchrl_mega.training import (
     RESUMABLE,
     ConfigError,
     RunFinished,
+    RunGuard,
     RunProgress,
+    RunStopped,
     apply_resume_changes,
     save_checkpoint,
     setup_run,
@@ -143,3 +148,69 @@ def test_new_learning_rate_and_cadences_reach_the_restored_state():
     assert progress.eval_cadence.next_at == 15_000  # unchanged period: its phase stays
     assert (progress.log_cadence.every, progress.log_cadence.next_at) == (300, 12_300)
     assert not progress.checkpoint_cadence.due(10**9)
+
+
+# -- a run stopped and resumed grows its buffer as one that never stopped (issue 27.17) ------------------
+# 4 envs of 50-step episodes: the first ones end at env step 200, where the agent's updates start
+UNSTOPPED = [
+    "env=pointmaze",
+    "agent.hidden=[16,16]",
+    "train.total_steps=600",
+    "train.random_steps=100",
+    "train.min_buffer=200",
+    "train.batch_size=32",
+    "train.eval_every=0",
+    "train.log_every=100",
+    "train.checkpoint_every=0",
+    "train.progress=false",
+    "torch_threads=1",
+    "seed=5",
+]
+
+
+class StopAfter(RunGuard):
+    """A guard (not entered) whose stop request comes after ``batches`` collector batches, as a SIGTERM's."""
+
+    def __init__(self, run_dir, batches):
+        super().__init__(run_dir)
+        self.batches = batches
+
+    @property
+    def stop_requested(self):
+        self.batches -= 1
+        if self.batches <= 0:
+            self.signum = signal.SIGTERM
+        return self.signum is not None
+
+
+def _train(overrides, run_dir, guard=None):
+    """``python train.py <overrides>`` in this process: its run directory."""
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg, run_dir, resume_from = setup_run(compose("config", overrides=overrides), run_dir, overrides)
+    _train_script().train(cfg, run_dir, resume_from, guard)
+    return run_dir
+
+
+def _logged(run_dir):
+    scalars = run_dir / "logs" / "scalars"
+    return {name: (scalars / f"{name}.csv").read_text() for name in ("buffer_size", "optim_steps")}
+
+
+@pytest.fixture(scope="module")
+def unstopped(tmp_path_factory):
+    return _logged(_train(UNSTOPPED, tmp_path_factory.mktemp("unstopped") / "run"))
+
+
+@pytest.mark.parametrize("stops", [[33], [33, 7]], ids=["at 132", "at 132 and 160"])
+def test_a_run_stopped_before_its_first_episodes_end_resumes_as_if_never_stopped(tmp_path, unstopped, stops):
+    # a stop at env step 132 lost the unfinished episodes' 132 transitions (an empty buffer saved nothing),
+    # and the restarted envs ended their episodes 132 steps later than the run that never stopped: the
+    # buffer stayed 200 short at every log row, updates started 132 env steps late. At 160 the envs are
+    # inside the first episodes after the first resume.
+    run_dir = tmp_path / "run"
+    for i, batches in enumerate(stops):
+        args = UNSTOPPED if i == 0 else [f"resume={run_dir}"]
+        with pytest.raises(RunStopped):
+            _train(args, run_dir if i == 0 else tmp_path / "hydra_out", StopAfter(run_dir, batches))
+    _train([f"resume={run_dir}"], tmp_path / "hydra_out")
+    assert _logged(run_dir) == unstopped  # buffer size and optimisation steps at every log row

@@ -34,12 +34,14 @@ from torchrl_mega.envs.goal_env import (  # noqa: E402
     rename_goal_keys,
 )
 from torchrl_mega.envs.pointmaze_torchrl import BatchedPointMazeEnv  # noqa: E402
+from torchrl_mega.envs.transforms import TruncateFirstEpisodes  # noqa: E402
 
 __all__ = [
     "SUCCESS_KEY",
     "BatchedPointMazeEnv",
     "GoalEnvReward",
     "SuccessInObservation",
+    "TruncateFirstEpisodes",
     "UnknownEnvError",
     "goal_keys_from_env",
     "make_gym_goal_env",

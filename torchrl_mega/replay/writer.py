@@ -75,7 +75,9 @@ class RFAABWriter(Writer):
     Unfinished episodes are part of :meth:`state_dict` (and :meth:`dumps`). After loading them, the writer
     ends them before it writes anything new, as truncated episodes: resumed envs restart, and their new
     episodes must not be stitched to the old ones. ``continue_pending=True`` keeps them running instead (only
-    right if the envs' own states were restored too).
+    right if the envs' own states were restored too). :meth:`end_pending_episodes` with ``hold=True`` ends
+    them but writes each only with its env's next episode: a resumed run whose envs finish the interrupted
+    episodes' steps (``train.py``'s) then grows its buffer at the same env steps as one that never stopped.
 
     Args:
         done_key: the key marking the last transition of an episode. Defaults to the layout's ``done`` under
@@ -153,6 +155,8 @@ class RFAABWriter(Writer):
         self._episodes = 0
         self._write_count = 0
         self._pending: list[list[TensorDictBase]] = []
+        # per env: ended episodes written just before its next one (end_pending_episodes(hold=True))
+        self._held: list[list[TensorDictBase]] = []
         self._end_pending_before_writing = False
         # per env: the trajectory id of the last transition seen, whether it ended its episode, and the
         # "next" values of the continuity keys
@@ -181,6 +185,7 @@ class RFAABWriter(Writer):
         restarted = self._restarted(rows)
         if not self._pending:
             self._pending = [[] for _ in range(rows.shape[0])]
+            self._held = [[] for _ in range(rows.shape[0])]
         elif len(self._pending) != rows.shape[0]:
             raise ValueError(
                 f"RFAABWriter got batches from {rows.shape[0]} envs after {len(self._pending)}: "
@@ -200,6 +205,10 @@ class RFAABWriter(Writer):
         from_this_batch: list[tuple[int, int, int]] = []  # (env, first t, last t + 1) of each episode's tail
         start = [0] * rows.shape[0]
         for env, t in ends:
+            for episode in self._held[env]:  # (no rows of this batch)
+                finished.append(episode)
+                from_this_batch.append((env, start[env], start[env]))
+            self._held[env] = []
             chunks = self._pending[env]
             chunks.append(rows[env, start[env] : t + 1])
             finished.append(torch.cat(chunks) if len(chunks) > 1 else chunks[0])
@@ -275,16 +284,20 @@ class RFAABWriter(Writer):
             if key in present and unravel_key(("next", key)) in present
         }
 
-    def _end_pending(self, envs: list[int]) -> torch.Tensor:
-        """Writes the unfinished episodes of ``envs`` as they stand, ended as truncated."""
+    def _end_pending(self, envs: list[int], *, hold: bool = False, flush: bool = False) -> torch.Tensor:
+        """Ends the unfinished episodes of ``envs`` as they stand (truncated) and writes them after the env's
+        held episodes; ``hold``: holds them too; ``flush``: writes the held episodes of every env."""
         finished = []
         for env in envs:
             chunks = self._pending[env]
             if chunks:
                 episode = torch.cat(chunks) if len(chunks) > 1 else chunks[0].clone()
                 _mark_truncated(episode, self.done_key, self.truncated_key)
-                finished.append(episode)
+                self._held[env].append(episode)
                 self._pending[env] = []
+            if not hold and (chunks or flush):
+                finished += self._held[env]
+                self._held[env] = []
         if not finished:
             return torch.zeros(0, dtype=torch.long)
         return self._write_episodes(finished)
@@ -322,12 +335,35 @@ class RFAABWriter(Writer):
             entity.mark_update(index)
         return index
 
-    def end_pending_episodes(self) -> torch.Tensor:
-        """Writes every unfinished episode as if it ended now (e.g. when resuming, since the envs restart).
+    def end_pending_episodes(self, *, hold: bool = False) -> torch.Tensor:
+        """Ends every unfinished episode now, as truncated (e.g. when resuming, since the envs restart), and
+        writes it, with any held before; returns the slots written.
 
-        Future relabeling of these episodes only uses the steps that were actually collected."""
+        Future relabeling of these episodes only uses the steps that were actually collected.
+
+        Keyword Args:
+            hold: write each one only just before its env's next episode (which the envs then end where
+                the interrupted one would have: e.g. :class:`~torchrl_mega.envs.TruncateFirstEpisodes`), so
+                that the buffer holds what it would have held without the interruption. Defaults to
+                ``False``: written now.
+
+        Example:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+            >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10), writer=RFAABWriter())
+            >>> done = torch.zeros(1, 2, 1, dtype=torch.bool)
+            >>> _ = rb.extend(TensorDict({"x": torch.zeros(1, 2, 1), ("next", "done"): done}, [1, 2]))
+            >>> _ = rb.writer.end_pending_episodes(hold=True)
+            >>> len(rb), rb.writer.pending_transitions  # 2 steps held back
+            (0, 2)
+            >>> done[0, 0] = True  # the env's next episode: 1 step
+            >>> _ = rb.extend(TensorDict({"x": torch.ones(1, 2, 1), ("next", "done"): done}, [1, 2]))
+            >>> len(rb), rb[:]["episode_steps_left"].flatten().tolist()  # written with it, as its own
+            (3, [1, 0, 0])
+        """
         self._end_pending_before_writing = False
-        written = self._end_pending(list(range(len(self._pending))))
+        written = self._end_pending(list(range(len(self._pending))), hold=hold, flush=True)
         self._last_traj = self._last_done = None
         self._last_next = {}
         return written
@@ -338,14 +374,24 @@ class RFAABWriter(Writer):
 
     @property
     def pending_transitions(self) -> int:
-        """Transitions of unfinished episodes, held until their episode ends."""
-        return sum(chunk.shape[0] for chunks in self._pending for chunk in chunks)
+        """Transitions not in the storage yet: of unfinished episodes (and of held ones)."""
+        return sum(self.pending_lengths)
+
+    @property
+    def pending_lengths(self) -> list[int]:
+        """Per env, its transitions not in the storage yet: of its unfinished episode and of the held ones
+        before it (:meth:`end_pending_episodes`), i.e. how far it is since its last written episode ended."""
+        return [
+            sum(chunk.shape[0] for chunk in chunks) + sum(episode.shape[0] for episode in episodes)
+            for chunks, episodes in zip(self._pending, self._held, strict=True)
+        ]
 
     # -- state ---------------------------------------------------------------------------------------------
     def _empty(self, empty_write_count: bool = True) -> None:
         self._cursor = 0
         self._episodes = 0
         self._pending = []
+        self._held = []
         self._end_pending_before_writing = False
         self._last_traj = self._last_done = None
         self._last_next = {}
@@ -359,6 +405,7 @@ class RFAABWriter(Writer):
             "episodes": self._episodes,
             "write_count": self._write_count,
             "pending": pending,
+            "held": [list(held) for held in self._held],
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
@@ -366,8 +413,12 @@ class RFAABWriter(Writer):
         self._episodes = int(state_dict["episodes"])
         self._write_count = int(state_dict.get("write_count", 0))
         self._pending = [[] if td is None else [td] for td in state_dict["pending"]]
+        held = state_dict.get("held") or []  # (none before hold= existed)
+        self._held = (
+            [list(h) for h in held] if len(held) == len(self._pending) else [[] for _ in self._pending]
+        )
         # the envs that produced these episodes restart: end them before anything new is written
-        self._end_pending_before_writing = not self.continue_pending and any(self._pending)
+        self._end_pending_before_writing = not self.continue_pending and any(self._pending + self._held)
         self._last_traj = self._last_done = None
         self._last_next = {}
 
@@ -385,7 +436,10 @@ class RFAABWriter(Writer):
                 f,
             )
         pending = {str(i): td for i, td in enumerate(state["pending"]) if td is not None}
-        torch.save({"n_envs": len(state["pending"]), "pending": pending}, path / "writer_pending.pt")
+        held = {str(i): h for i, h in enumerate(state["held"]) if h}
+        torch.save(
+            {"n_envs": len(state["pending"]), "pending": pending, "held": held}, path / "writer_pending.pt"
+        )
 
     def loads(self, path: str | Path) -> None:
         path = Path(path)
@@ -393,7 +447,8 @@ class RFAABWriter(Writer):
             meta = json.load(f)
         saved = torch.load(path / "writer_pending.pt", weights_only=False)
         pending = [saved["pending"].get(str(i)) for i in range(saved["n_envs"])]
-        self.load_state_dict({**meta, "pending": pending})
+        held = [saved.get("held", {}).get(str(i), []) for i in range(saved["n_envs"])]
+        self.load_state_dict({**meta, "pending": pending, "held": held})
 
     def __getstate__(self) -> dict[str, Any]:
         # Pickled to start another process (a multiprocess collector's workers): a copy there would write

@@ -47,6 +47,7 @@ from torchrl_mega.training.setup import (
     RunFinished,
     apply_resume_changes,
     compose_config,
+    resume_episodes,
     setup_run,
 )
 from torchrl_mega.training.timing import PhaseTimer
@@ -88,6 +89,7 @@ __all__ = [
     "make_timer",
     "make_train_env",
     "restore_training_state",
+    "resume_episodes",
     "save_checkpoint",
     "setup_run",
     "training_state",

@@ -99,6 +99,9 @@ def _write_file(path: Path, data: bytes) -> None:
 
 
 def _dump_replay(replay: TensorDictReplayBuffer, path: Path) -> None:
+    if len(replay) == 0:  # (an empty storage cannot be dumped) its writer may hold unfinished episodes
+        replay.writer.dumps(path / "writer")
+        return
     # the replay storage is written through memory maps: a write the disk cannot hold is a SIGBUS, which
     # faulthandler at least names (the free-space check before the save is what prevents it)
     with _faulthandler():
@@ -134,7 +137,8 @@ def save_checkpoint(
     run_dir: str | Path, state: dict[str, Any], replay: TensorDictReplayBuffer | None = None
 ) -> Path:
     """Writes ``state`` (``torch.save``-able, plus the RNG states) and the replay buffer as a new numbered
-    checkpoint of ``run_dir`` and returns its directory.
+    checkpoint of ``run_dir`` and returns its directory. An empty replay buffer saves its writer alone:
+    the episodes it holds until they end.
 
     The previous checkpoint stays complete until the new one is: a kill at any moment leaves the newest
     committed checkpoint loadable. A checkpoint the disk cannot hold is not started, and a failed write is
@@ -365,7 +369,11 @@ def load_checkpoint(path: str | Path, replay: TensorDictReplayBuffer | None = No
 
 def _load_replay(replay: TensorDictReplayBuffer, path: Path) -> None:
     """``replay.loads(path)`` into a storage at least as large as the one saved: a larger one (a run extended
-    to more env steps) holds the saved transitions in its first slots and has the rest free."""
+    to more env steps) holds the saved transitions in its first slots and has the rest free. An empty
+    buffer's dump is its writer's alone."""
+    if not (path / "storage").exists():
+        replay.writer.loads(path / "writer")
+        return
     storage = replay._storage
     saved, capacity = _saved_capacity(path / "storage"), getattr(storage, "max_size", None)
     if saved is None or capacity is None or saved == capacity or not isinstance(storage, TensorStorage):

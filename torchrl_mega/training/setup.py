@@ -13,9 +13,12 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import TransformedEnv
 
 from torchrl_mega.agent import GoalConditionedAgent
 from torchrl_mega.config import structure_config
+from torchrl_mega.envs.transforms import TruncateFirstEpisodes
+from torchrl_mega.replay import RFAABWriter
 from torchrl_mega.training.checkpoint import find_checkpoint
 from torchrl_mega.training.factories import (
     ConfigError,
@@ -171,6 +174,23 @@ def apply_resume_changes(cfg: DictConfig, *, agent: GoalConditionedAgent, progre
         for group in optim.param_groups:
             group["lr"] = float(cfg.agent.lr)
     progress.reschedule(cfg.train.eval_every, cfg.train.log_every, cfg.train.checkpoint_every)
+
+
+def resume_episodes(train_env: TransformedEnv, writer: RFAABWriter, max_episode_steps: int) -> None:
+    """Keeps a resumed run's episodes on the env steps of the run it continues.
+
+    The training envs restart from a reset, but the episodes they were in the middle of are in the restored
+    writer: each is ended where it stopped and held back (:meth:`RFAABWriter.end_pending_episodes`
+    ``(hold=True)``), and each env's first episode is cut after the steps the interrupted one had left
+    (:class:`~torchrl_mega.envs.TruncateFirstEpisodes`), where both are written. The buffer then grows, and
+    optimisation starts, at the same env steps as in a run that never stopped (exactly so for episodes of
+    ``max_episode_steps``; one that would have ended early by itself cannot be foreseen).
+    """
+    steps = writer.pending_lengths
+    writer.end_pending_episodes(hold=True)
+    left = [max_episode_steps - n if 0 < n < max_episode_steps else 0 for n in steps]
+    if any(left):
+        train_env.insert_transform(0, TruncateFirstEpisodes(left))
 
 
 def _requested(cfg: DictConfig, overrides: Sequence[str], conf_dir: Path) -> list[tuple[str, Any, bool]]:
