@@ -58,6 +58,23 @@ def test_truncation_drops_rows_after_the_step_and_a_cut_off_row(tmp_path):
     assert sorted(p.name for p in scalars.iterdir()) == ["a.csv", "c.csv"]  # no temporary files left
 
 
+def test_a_damaged_row_before_the_checkpoint_is_kept_and_named(tmp_path, caplog):
+    # issue 27.18: a garbage row at 2000 of a run resumed at 3036 was dropped "written after env step 3036"
+    scalars = tmp_path / "logs" / "scalars"
+    scalars.mkdir(parents=True)
+    rows = [f"{step},0.5\n".encode() for step in range(100, 3100, 100)]
+    rows[19] = b"\x00\xff#garbage\n"  # the row of 2000, damaged (not even text)
+    (scalars / "a.csv").write_bytes(b"".join(rows) + b"3100,0.5\nnot a row\n3200,0.")
+    assert truncate_scalar_logs(tmp_path / "logs", 3036) == 3
+    assert (scalars / "a.csv").read_bytes() == b"".join(rows)  # the run's record as it was, damage included
+    warnings = [r.getMessage() for r in caplog.records]
+    assert warnings == [
+        f"{scalars / 'a.csv'}: line 20 (after the row of env step 1900) is not a 'step,value' row; kept",
+        f"{scalars / 'a.csv'}: line 32 (after the row of env step 3100) is not a 'step,value' row; dropped",
+        f"{tmp_path / 'logs'}: dropped 2 log rows written after env step 3036",  # 3100 and the cut-off one
+    ]
+
+
 def test_logger_of_a_resumed_run_starts_after_the_checkpoint(tmp_path):
     cfg = _compose(TINY)
     make_logger(cfg, tmp_path).log_scalar("x", 1.0, step=100)

@@ -24,8 +24,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from torchrl_mega.envs.pointmaze import MAZE_SIZE, cell_of
-from torchrl_mega.plotting.curves import PlotInputError, config_get, format_steps, load_run
+from torchrl_mega.plotting.curves import PlotInputError, config_get, format_steps
 from torchrl_mega.plotting.maze import plot_pointmaze
+from torchrl_mega.plotting.runs import load_config
 
 __all__ = [
     "ReplayGoals",
@@ -75,7 +76,7 @@ def _storage_dir(run_dir: Path) -> Path:
 def _check_pointmaze(run_dir: Path) -> None:
     if not (run_dir / ".hydra" / "config.yaml").is_file():
         return  # a bare checkpoint: the goal dimension check below still applies
-    env = config_get(load_run(run_dir).config, "env.name", None)
+    env = config_get(load_config(run_dir), "env.name", None)
     if env is not None and env != "pointmaze":
         raise PlotInputError(
             f"{run_dir}: coverage plots are for env=pointmaze runs, this one has env.name={env}"
@@ -269,7 +270,7 @@ def plot_coverage(
             point_alpha=0.5,
         )
     if title is None and (run_dir / ".hydra" / "config.yaml").is_file():
-        config = load_run(run_dir).config
+        config = load_config(run_dir)
         parts = [config_get(config, k, None) for k in ("selector.name", "env.name")]
         seed_value = config_get(config, "seed", None)
         title = " on ".join(str(p) for p in parts if p is not None)

@@ -34,6 +34,7 @@ __all__ = [
     "find_runs",
     "group_label",
     "group_runs",
+    "load_config",
     "load_run",
     "load_runs",
     "read_scalars",
@@ -147,14 +148,18 @@ def find_runs(paths: str | Path | Iterable[str | Path]) -> list[Path]:
 def read_scalars(path: str | Path) -> Series:
     """Reads one CSVLogger scalar file (``env_step,value`` lines).
 
-    Unparsable lines (e.g. the half-written last line of a live run) are skipped. A step logged twice (the
-    final evaluation at the last step, or steps re-logged after ``resume=``) keeps its last value.
+    The last line, if it is not terminated, may be half-written (a live run's) and is skipped unless it
+    reads as a row. A step logged twice (the final evaluation at the last step, or steps re-logged after
+    ``resume=``) keeps its last value.
 
     Args:
         path: the ``.csv`` file.
 
     Returns:
         The series, sorted by step.
+
+    Raises:
+        PlotInputError: a line that is not an ``env_step,value`` row (a damaged file), or no row at all.
 
     Example:
         >>> import tempfile
@@ -165,19 +170,58 @@ def read_scalars(path: str | Path) -> Series:
         ([100, 200], [0.5, 0.75])
     """
     rows: list[tuple[int, float]] = []
-    with open(path, newline="") as fh:
-        for row in csv.reader(fh):
-            if len(row) != 2:
-                continue
-            try:
-                rows.append((int(float(row[0])), float(row[1])))
-            except ValueError:
-                continue
+    try:
+        lines = Path(path).read_bytes().splitlines(keepends=True)
+    except OSError as err:
+        raise PlotInputError(f"{path}: cannot read it ({err.strerror or err})") from None
+    for number, line in enumerate(lines, 1):
+        row = _scalar_row(line)
+        if row is not None:
+            rows.append(row)
+        elif line.endswith((b"\n", b"\r")):  # (an unterminated last line: a live run's, half-written)
+            raise PlotInputError(
+                f"{path}: line {number} is not an 'env_step,value' row "
+                f"({line.decode(errors='replace').strip()[:40]!r}): the file is damaged; restore it from a "
+                "copy or delete that line"
+            )
+    if not rows:
+        raise PlotInputError(
+            f"{path}: no 'env_step,value' row in it (a damaged file); restore it or delete it"
+        )
     steps = np.array([s for s, _ in rows], dtype=np.int64)
     values = np.array([v for _, v in rows], dtype=np.float64)
     # the last occurrence of each step: np.unique's first occurrence in the reversed arrays
     unique, index = np.unique(steps[::-1], return_index=True)
     return Series(unique, values[::-1][index])
+
+
+def _scalar_row(line: bytes) -> tuple[int, float] | None:
+    """``(env_step, value)`` of one CSV line, or ``None`` where it is not such a row."""
+    try:
+        fields = next(csv.reader([line.decode()]))
+        return (int(float(fields[0])), float(fields[1])) if len(fields) == 2 else None
+    except (UnicodeDecodeError, ValueError, OverflowError, StopIteration, csv.Error):
+        return None
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """A run directory's composed config (its ``.hydra/config.yaml``).
+
+    Raises:
+        PlotInputError: the file cannot be read or is not a mapping.
+
+    Example:
+        >>> load_config("/tmp/runs/pm_test")["selector"]["name"]  # doctest: +SKIP
+        'env'
+    """
+    file = Path(path) / CONFIG_FILE
+    try:
+        config = yaml.safe_load(file.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise PlotInputError(f"{file}: cannot read it ({type(err).__name__})") from None
+    if not isinstance(config, dict):
+        raise PlotInputError(f"{file}: not a mapping")
+    return config
 
 
 def load_run(path: str | Path) -> Run:
@@ -189,18 +233,16 @@ def load_run(path: str | Path) -> Run:
     Returns:
         The run (``scalars`` is empty for a run that has logged nothing yet).
 
+    Raises:
+        PlotInputError: an unreadable config, or a damaged scalar file (:func:`read_scalars`).
+
     Example:
         >>> run = load_run("/tmp/runs/pm_test")  # doctest: +SKIP
         >>> run.get("selector.name"), run.scalars["test_success"].steps[:2]  # doctest: +SKIP
         ('env', array([ 5000, 10000]))
     """
     path = Path(path)
-    try:
-        config = yaml.safe_load((path / CONFIG_FILE).read_text())
-    except (OSError, yaml.YAMLError) as err:
-        raise PlotInputError(f"{path / CONFIG_FILE}: cannot read it ({type(err).__name__})") from None
-    if not isinstance(config, dict):
-        raise PlotInputError(f"{path / CONFIG_FILE}: not a mapping")
+    config = load_config(path)
     scalars_dir = path / SCALARS_DIR
     scalars = {}
     if scalars_dir.is_dir():

@@ -223,34 +223,56 @@ def truncate_scalar_logs(log_dir: str | Path, step: int) -> int:
 
     A run continuing from the checkpoint of ``step`` logs those steps again: rows beyond it were written by
     a run killed before its next checkpoint (or, for ``step=0``, by one that never made a checkpoint). A
-    last row cut short by the kill goes too. Files are rewritten aside and swapped in, so that a kill during
-    this leaves either version.
+    last row cut short by the kill goes too. A row that cannot be read (not ``step,value``) is kept where a
+    row of a step up to ``step`` follows it (it is part of the run's record: a warning names its file and
+    line), and dropped after the last such row. Files are rewritten aside and swapped in, so that a kill
+    during this leaves either version.
+
+    Example:
+        >>> import tempfile
+        >>> logs = Path(tempfile.mkdtemp())
+        >>> (logs / "scalars").mkdir()
+        >>> _ = (logs / "scalars" / "x.csv").write_text("100,0.5\\n200,0.25\\n300,0.125\\n400,0.")
+        >>> truncate_scalar_logs(logs, 200), (logs / "scalars" / "x.csv").read_text()
+        (2, '100,0.5\\n200,0.25\\n')
     """
-    dropped = 0
+    dropped = after = 0
     for path in sorted(Path(log_dir, "scalars").glob("*.csv")):
         if not path.is_file():  # (not a regular file: nothing to truncate)
             continue
-        lines = path.read_text().splitlines(keepends=True)
-        kept = [line for line in lines if _row_step(line) is not None and _row_step(line) <= step]
-        if len(kept) == len(lines):
+        lines = path.read_bytes().splitlines(keepends=True)  # (bytes: a damaged row may not be text)
+        steps = [_row_step(line) for line in lines]
+        # the run's record ends with its last row of a step up to `step`
+        end = max((i + 1 for i, s in enumerate(steps) if s is not None and s <= step), default=0)
+        keep = [i < end if s is None else s <= step for i, s in enumerate(steps)]
+        for i, s in enumerate(steps):
+            if s is None and (i < end or lines[i].endswith(b"\n")):  # (not a last row cut short by a kill)
+                previous = next((p for p in reversed(steps[:i]) if p is not None), None)
+                where = "before any row" if previous is None else f"after the row of env step {previous}"
+                what = "kept" if keep[i] else "dropped"
+                log.warning("%s: line %d (%s) is not a 'step,value' row; %s", path, i + 1, where, what)
+        if all(keep):
             continue
-        dropped += len(lines) - len(kept)
+        dropped += keep.count(False)
+        after += sum(1 for line, s in zip(lines, steps, strict=True) if s is not None and s > step)
+        after += int(not lines[-1].endswith(b"\n"))  # a last row cut short: by a kill after the checkpoint
+        kept = [line for line, k in zip(lines, keep, strict=True) if k]
         if kept:
             tmp = path.with_name(path.name + ".tmp")
-            tmp.write_text("".join(kept))
+            tmp.write_bytes(b"".join(kept))
             os.replace(tmp, path)
         else:
             path.unlink()
-    if dropped:
-        log.warning("%s: dropped %d log rows written after env step %d", log_dir, dropped, step)
+    if after:
+        log.warning("%s: dropped %d log rows written after env step %d", log_dir, after, step)
     return dropped
 
 
-def _row_step(line: str) -> int | None:
+def _row_step(line: bytes) -> int | None:
     """The env step of a complete ``step,value`` row, else ``None``."""
-    if not line.endswith("\n"):
+    if not line.endswith(b"\n"):
         return None
     try:
-        return int(line.split(",", 1)[0])
+        return int(line.split(b",", 1)[0])
     except ValueError:
         return None
