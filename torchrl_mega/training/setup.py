@@ -185,6 +185,25 @@ def resume_episodes(train_env: TransformedEnv, writer: RFAABWriter, max_episode_
     (:class:`~torchrl_mega.envs.TruncateFirstEpisodes`), where both are written. The buffer then grows, and
     optimisation starts, at the same env steps as in a run that never stopped (exactly so for episodes of
     ``max_episode_steps``; one that would have ended early by itself cannot be foreseen).
+
+    Args:
+        train_env: the training envs, before their collector starts them.
+        writer: the replay's writer, as the checkpoint restored it.
+        max_episode_steps: the envs' episode length.
+
+    Example:
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> from torchrl_mega.envs import BatchedPointMazeEnv
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=RFAABWriter())
+        >>> env = TransformedEnv(BatchedPointMazeEnv(2, max_episode_steps=5))
+        >>> _ = rb.extend(env.rollout(3))  # stopped 3 steps into the 5-step episodes
+        >>> resume_episodes(env, rb.writer, max_episode_steps=5)  # (the envs restart)
+        >>> data = env.rollout(4, break_when_any_done=False)
+        >>> data["next", "truncated"][0].flatten().tolist()  # the first episodes: the 2 steps left
+        [False, True, False, False]
+        >>> _ = rb.extend(data)
+        >>> len(rb), rb.writer.pending_transitions  # 3 + 2 steps per env written, 2 more each running
+        (10, 4)
     """
     steps = writer.pending_lengths
     writer.end_pending_episodes(hold=True)
