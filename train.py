@@ -68,6 +68,7 @@ from torchrl_mega.training import (
     make_timer,
     make_train_env,
     restore_training_state,
+    resume_episodes,
     save_checkpoint,
     setup_run,
     training_state,
@@ -104,14 +105,16 @@ def train(
         state = load_checkpoint(resume_from, replay)
         restore_training_state(state, **stateful)
         apply_resume_changes(cfg, agent=agent, progress=progress)  # a new learning rate, new cadences
-        replay.writer.end_pending_episodes()  # the envs restart: unfinished episodes end where they stopped
+        # the envs restart: the episodes they were in end where they stopped, and the envs' first ones where
+        # those would have ended (so that the buffer grows at the same env steps as had the run not stopped)
+        resume_episodes(train_env, replay.writer, cfg.env.max_episode_steps)
         train_env.set_seed(int(cfg.seed) + progress.env_steps)
     logger = make_logger(cfg, run_dir, progress.env_steps)  # drops rows logged after the checkpoint
 
     def checkpoint(last_batch: TensorDictBase) -> None:
         check_finite(agent, progress.env_steps, last_batch)  # diverged weights are never saved
         state = training_state(OmegaConf.to_container(cfg, resolve=True), **stateful)
-        save_checkpoint(run_dir, state, replay if cfg.train.checkpoint_replay and len(replay) else None)
+        save_checkpoint(run_dir, state, replay if cfg.train.checkpoint_replay else None)
 
     def log(values: dict[str, float]) -> None:
         check_finite(agent, progress.env_steps)
@@ -220,7 +223,8 @@ def main(cfg: DictConfig) -> float:
         summary = finished.summary
     except RunStopped as stop:
         print(f"stopped: {stop}", file=sys.stderr)
-        stop.hand_over()  # to a launcher's own handler, if any (submitit's requeues the job)
+        if stop.previous is not _stopped_at_start:  # (ours is no launcher's: it says training never started)
+            stop.hand_over()  # to a launcher's own handler, if any (submitit's requeues the job)
         sys.exit(stop.exit_code)
     except (NonFiniteLossError, NonFiniteError) as err:
         print(f"error: {err}; {divergence_advice(run_dir, cfg.agent.lr)}", file=sys.stderr)
