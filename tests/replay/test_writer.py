@@ -246,7 +246,8 @@ def test_held_episodes_are_written_with_their_envs_next_episode_and_survive_a_ch
     done[0, 0] = True  # env 0's episode ends: its held one goes in first, then it
     is_init = torch.zeros(2, 3, 1, dtype=torch.bool)
     is_init[0, 1] = True  # (env 0's next episode)
-    rb.extend(TensorDict({"x": torch.full((2, 3, 1), 99.0), "is_init": is_init, ("next", "done"): done}, [2, 3]))
+    batch = {"x": torch.full((2, 3, 1), 99.0), "is_init": is_init, ("next", "done"): done}
+    rb.extend(TensorDict(batch, [2, 3]))
     assert len(rb) == 3 + 3 and rb.writer.pending_lengths == [2, 3 + 2 + 3]
     data = rb[:]
     assert data["x"].flatten().tolist() == [0.0, 1.0, 2.0, 50.0, 51.0, 99.0]

@@ -295,7 +295,10 @@ def test_a_replay_with_only_unfinished_episodes_is_saved(tmp_path):
     # issue 27.17: before the first episodes end the storage is empty; the checkpoint held nothing of them
     replay = tiny_replay()
     done = torch.zeros(2, 5, 1, dtype=torch.bool)
-    replay.extend(TensorDict({"observation": torch.ones(2, 5, 3), ("next", "done"): done}, [2, 5]))
+    is_init = torch.zeros(2, 5, 1, dtype=torch.bool)
+    is_init[:, 0] = True  # (as InitTracker marks episode starts)
+    batch = {"observation": torch.ones(2, 5, 3), "is_init": is_init, ("next", "done"): done}
+    replay.extend(TensorDict(batch, [2, 5]))
     save_checkpoint(tmp_path, {"step": 1}, replay)
     restored = tiny_replay()
     load_checkpoint(find_checkpoint(tmp_path), restored)
