@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+import os
 import random
 from collections.abc import Sequence
 from pathlib import Path
@@ -65,6 +67,9 @@ def setup_run(
 ) -> tuple[DictConfig, Path, Path | None]:
     """Returns ``(config, run directory, checkpoint to resume or None)`` and seeds everything.
 
+    The run's console then shows torchrl's log records from WARNING up only (not its INFO line for every
+    storage it initialises), unless torchrl's own ``RL_LOGGING_LEVEL`` environment variable is set.
+
     With ``resume=<run dir>`` the run continues in its own directory with the configuration stored in its
     checkpoint; the command's overrides of :data:`RESUMABLE` keys apply, any other override must agree with
     the run (see :func:`resume_config`). A fresh run refuses a directory that holds a checkpoint, except as
@@ -94,12 +99,22 @@ def setup_run(
         cfg.train.buffer_size = replay_capacity(cfg)
     if cfg.get("torch_threads"):
         torch.set_num_threads(int(cfg.torch_threads))
+    _quiet_torchrl_info()
     random.seed(cfg.seed)
     np.random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)
     if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device} but no CUDA device is visible: use device=cpu")
     return cfg, run_dir, resume_from
+
+
+def _quiet_torchrl_info() -> None:
+    # torchrl's logger has its own console handler (and does not propagate), at INFO unless RL_LOGGING_LEVEL
+    # says otherwise: raise it for this run only where the user has not chosen a level. Set here, when a run
+    # is configured, not on import, so that a pipeline of the user's own keeps torchrl's default.
+    torchrl_logger = logging.getLogger("torchrl")
+    if "RL_LOGGING_LEVEL" not in os.environ and torchrl_logger.getEffectiveLevel() < logging.WARNING:
+        torchrl_logger.setLevel(logging.WARNING)
 
 
 def resume_config(
