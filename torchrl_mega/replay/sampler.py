@@ -299,6 +299,7 @@ class RFAABSampler(Sampler):
 
     @property
     def requires_shared_state(self) -> bool:
+        """The inner sampler's ``requires_shared_state``."""
         return self.sampler.requires_shared_state
 
     def __getattr__(self, name: str) -> Any:
