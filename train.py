@@ -183,7 +183,7 @@ def train(
             with timer.phase("checkpoint"):
                 checkpoint(batch)
         bar.update(n)
-        solved = cfg.train.stop_at_success and progress.solved_at is not None  # the paper's success rule
+        solved = cfg.train.stop_at_success and progress.solved_at is not None  # this project's success rule
         if end or solved or guard.stop_requested:  # SIGINT / SIGTERM: stop after a whole step
             break
     bar.close()
