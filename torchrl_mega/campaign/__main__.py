@@ -32,6 +32,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--launcher", default="joblib", choices=("joblib", "slurm", "basic"))
     parser.add_argument("--sync-every", type=float, default=60.0, help="seconds between results copies")
     parser.add_argument("--poll", type=float, default=30.0, help="seconds between looks at held runs")
+    parser.add_argument(
+        "--hours",
+        type=float,
+        help="run: a time limit; start only runs that end before it, checkpoint every job at it",
+    )
     parser.add_argument("--out", type=Path, help="plot: figures folder (default: docs/figures/campaign)")
     return parser
 
@@ -75,7 +80,13 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         launcher = launcher_overrides(args.launcher, args.jobs, args.overrides)
         return run_campaign(
-            campaign, runs_dir, results_dir, launcher=launcher, sync_every=args.sync_every, poll=args.poll
+            campaign,
+            runs_dir,
+            results_dir,
+            launcher=launcher,
+            sync_every=args.sync_every,
+            poll=args.poll,
+            hours=args.hours,
         )
     except CampaignError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable, Sequence
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 from hydra import initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
@@ -32,16 +33,20 @@ from torchrl_mega.campaign.results import ResultsSync
 from torchrl_mega.campaign.spec import Campaign, CampaignError, RunSpec
 from torchrl_mega.campaign.state import (
     FAILED,
+    FAILURE_FILE,
     LOST,
     QUEUED,
     RESUMABLE,
     RUNNING,
+    RunState,
     campaign_states,
     has_checkpoint,
 )
+from torchrl_mega.campaign.timelimit import TimeLimit, estimate_seconds, format_hours, plan_runs
 from torchrl_mega.training import ConfigError, compose_config, validate_config
 from torchrl_mega.training.checkpoint import DamagedCheckpointError, MissingCheckpointError, find_checkpoint
 from torchrl_mega.training.guard import acquire_lock, lock_holder
+from torchrl_mega.training.progress import SUMMARY_FILE
 from torchrl_mega.training.setup import CONF_DIR
 
 __all__ = ["CAMPAIGN_LOG", "campaign_runner_pid", "launcher_overrides", "run_campaign"]
@@ -86,9 +91,12 @@ def _lock(campaign: Campaign, runs_dir: Path) -> int | None:
         ) from None
 
 
-def _check(spec: RunSpec) -> None:
+def _check(spec: RunSpec) -> Any:
+    """The run's composed config, checked."""
     try:
-        validate_config(compose_config(*spec.overrides))
+        cfg = compose_config(*spec.overrides)
+        validate_config(cfg)
+        return cfg
     except ConfigError as err:
         raise CampaignError(f"run {spec.name}: {err}") from None
     except Exception as err:  # Hydra's composition errors: a bad override or group option
@@ -137,6 +145,35 @@ def _launch(job_overrides: list[list[str]], overrides: list[str], runs_dir: Path
         return list(launcher.launch(job_overrides, initial_job_idx=0))
 
 
+def _launcher_cores(launcher: Sequence[str]) -> int:
+    """The jobs a launcher runs at once: joblib's ``n_jobs`` (its last setting), 1 for the others."""
+    cores = 1
+    for override in launcher:
+        key, _, value = override.lstrip("+").partition("=")
+        if key == "hydra.launcher.n_jobs":
+            try:
+                cores = int(value)
+            except ValueError:
+                raise CampaignError(f"{override}: n_jobs must be an integer") from None
+    return max(cores, 1)
+
+
+def _with_threads(overrides: list[str], threads: int) -> list[str]:
+    kept = [o for o in overrides if o.lstrip("+").partition("=")[0] != "torch_threads"]
+    return [*kept, f"torch_threads={threads}"]
+
+
+def _ended_since(run_dir: Path, since: float) -> bool:
+    """Whether the run's job wrote its end (a summary or a failure) after ``since`` (``time.time()``)."""
+    for name in (SUMMARY_FILE, FAILURE_FILE):
+        try:
+            if (run_dir / name).stat().st_mtime >= since:
+                return True
+        except OSError:
+            continue
+    return False
+
+
 def run_campaign(
     campaign: Campaign,
     runs_dir: str | Path,
@@ -146,11 +183,20 @@ def run_campaign(
     sync_every: float = 60.0,
     poll: float = 30.0,
     attempts: int = 3,
+    hours: float | None = None,
     say: Callable[[str], None] = print,
 ) -> int:
-    """Runs every unfinished run of ``campaign`` until each is finished, solved or has failed; returns 0
-    when all are done, 1 when some failed (their state and last line: ``status``), 130 / 143 when stopped
-    by SIGINT / SIGTERM (the jobs checkpoint first).
+    """Runs every unfinished run of ``campaign`` until each is finished, solved or has failed, or until a
+    time limit; returns 0 when all are done or the time limit ended the runner, 1 when some failed (their
+    state and last line: ``status``), 130 / 143 when stopped by SIGINT / SIGTERM (the jobs checkpoint
+    first).
+
+    With ``hours``, the runner starts only runs that its estimates say end before the limit, on one core
+    each (``torch_threads=1``), as many at once as the joblib launcher's ``n_jobs`` (the cores); cores no
+    such run can use go to the runs that run (``torch_threads=2`` for a run alone on two cores); at the
+    limit every job checkpoints and the results are copied (see :mod:`.timelimit`). Whenever a job ends, or
+    a job that cannot end in time shares the cores with others, the runner checkpoints the jobs and plans
+    again.
 
     Args:
         campaign: from :func:`~torchrl_mega.campaign.load_campaign`.
@@ -158,14 +204,27 @@ def run_campaign(
         results_dir: where each run's small artefacts are copied (``results/<campaign>`` in the repository).
         launcher: Hydra overrides choosing the launcher (:func:`launcher_overrides`).
         sync_every: seconds between results copies while jobs run.
-        poll: seconds between looks at runs another process holds.
+        poll: seconds between looks at runs another process holds (and, with ``hours``, at the jobs).
         attempts: launches per run per runner (a job killed with SIGKILL is launched again).
+        hours: the time limit, in hours from now (``None``: none).
         say: where progress lines go.
 
     Raises:
         CampaignError: another runner holds the campaign, or a run's overrides are bad (nothing launched).
     """
     runs_dir, results_dir = Path(runs_dir).expanduser().resolve(), Path(results_dir).expanduser().resolve()
+    limit = None
+    if hours is not None:
+        if any(
+            o.lstrip("+") != "hydra/launcher=joblib" and o.startswith(("hydra/launcher=", "+hydra/launcher="))
+            for o in launcher
+        ):
+            raise CampaignError("--hours needs the joblib launcher (it shares this machine's cores)")
+        try:
+            limit = TimeLimit(hours)
+        except ValueError as err:
+            raise CampaignError(str(err)) from None
+    cores = _launcher_cores(launcher)
     runs_dir.mkdir(parents=True, exist_ok=True)
     lock = _lock(campaign, runs_dir)
     log_path = runs_dir / CAMPAIGN_LOG
@@ -176,58 +235,149 @@ def run_campaign(
             fh.write(f"{datetime.now().isoformat(timespec='seconds')} {line}\n")
 
     stop: list[int] = []
+    timed_out = threading.Event()
     launched: list[Path] = []
-    signalled: set[int] = set()
+    signalled: set[tuple[Path, int]] = set()
+    yielded: set[str] = set()  # runs the runner checkpointed to plan again (not a stop, not an attempt)
     launching = threading.Event()
     (runs_dir / STOP_FILE).unlink(missing_ok=True)  # (under the campaign's lock: an earlier runner's stop)
 
-    def terminate_jobs() -> None:  # each running job checkpoints and exits
-        for run_dir in launched:
-            if (pid := lock_holder(run_dir)) and pid != os.getpid() and pid not in signalled:
-                signalled.add(pid)
-                os.kill(pid, signal.SIGTERM)
+    def terminate(run_dir: Path) -> None:  # the job checkpoints and exits
+        if (pid := lock_holder(run_dir)) and pid != os.getpid() and (run_dir, pid) not in signalled:
+            signalled.add((run_dir, pid))
+            os.kill(pid, signal.SIGTERM)
 
     def keep_terminating() -> None:  # a job that took its run's lock after the signal is stopped too
         while launching.is_set():
-            terminate_jobs()
+            for run_dir in launched:
+                terminate(run_dir)
             time.sleep(0.5)
 
-    def on_signal(signum: int, frame: object) -> None:
-        first = not stop
-        stop.append(signum)
+    terminating: list[threading.Thread] = []
+
+    def stop_jobs(signum: int) -> None:
         (runs_dir / STOP_FILE).write_text(f"{signum}\n")  # jobs the launcher has not started yet skip
-        terminate_jobs()
-        if first:
-            threading.Thread(target=keep_terminating, daemon=True).start()
+        for run_dir in launched:
+            terminate(run_dir)
+        if not terminating:
+            terminating.append(threading.Thread(target=keep_terminating, daemon=True))
+            terminating[0].start()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop_jobs(signum)
+        stop.append(signum)
+
+    configs: dict[str, Any] = {}
+
+    def total_steps(spec: RunSpec) -> int:
+        if spec.name not in configs:
+            configs[spec.name] = _check(spec)
+        return int(configs[spec.name].train.total_steps)
+
+    def estimates(states: list[RunState], names: set[str]) -> list[tuple[str, float | None]]:
+        return [
+            (
+                s.spec.name,
+                estimate_seconds(
+                    campaign, s.spec, s.env_steps or 0, total_steps(s.spec), runs_dir, results_dir
+                ),
+            )
+            for s in states
+            if s.spec.name in names
+        ]
+
+    def watch(batch: dict[str, int], since: float) -> None:
+        """With a time limit: stops the jobs at the limit; plans again when a job ends or cannot end in
+        time beside others (checkpointing the jobs, so that the launch returns)."""
+        seen: set[str] = set()
+        look = max(min(poll, 10.0), 0.2)
+        while launching.is_set():
+            if limit.expired():
+                timed_out.set()
+                stop_jobs(signal.SIGTERM)
+                return
+            states = campaign_states(campaign, runs_dir, results_dir)
+            held = {s.spec.name for s in states if s.spec.name in batch and s.state == RUNNING}
+            seen |= held
+            ended = [n for n in batch if n not in held and (n in seen or _ended_since(runs_dir / n, since))]
+            running = [n for n in batch if n in held]
+            if running and (ended or len(running) > 1):
+                waiting = {s.spec.name for s in states if s.state in TODO and s.spec.name not in batch}
+                todo = estimates(states, set(running) | waiting)
+                late = [n for n, seconds in todo if n in running and not limit.fits(seconds)]
+                if ended or late:
+                    plan = plan_runs(todo, cores, limit)
+                    if plan != {n: batch[n] for n in running}:
+                        why = (
+                            f"{', '.join(ended)} ended" if ended else f"{', '.join(late)} cannot end in time"
+                        )
+                        note(f"{why}: checkpointing {', '.join(running)} to plan again")
+                        yielded.update(running)
+                        for n in running:
+                            terminate(runs_dir / n)
+                        return
+            time.sleep(look)
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     tried: dict[str, int] = {}
+    before = {s.spec.name for s in campaign_states(campaign, runs_dir, results_dir) if s.done}
     failed = False
     try:
-        note(f"runner pid {os.getpid()} on campaign {campaign.name} ({len(campaign.runs)} runs)")
+        until = f", for {format_hours(limit.hours * 3600)}" if limit else ""
+        note(f"runner pid {os.getpid()} on campaign {campaign.name} ({len(campaign.runs)} runs{until})")
         with ResultsSync({r.name: runs_dir / r.name for r in campaign.runs}, results_dir, sync_every) as sync:
-            while not stop:
+            while not stop and not timed_out.is_set():
                 states = campaign_states(campaign, runs_dir, results_dir)
                 todo = [s for s in states if s.state in TODO and tried.get(s.spec.name, 0) < attempts]
+                busy = [s.spec.name for s in states if s.state == RUNNING]
+                threads: dict[str, int] = {}
+                if todo:
+                    for s in todo:
+                        total_steps(s.spec)  # (composes and checks every run's config, once)
+                if todo and limit is not None:
+                    if limit.expired():
+                        timed_out.set()
+                        break
+                    free = cores - len(busy)  # runs other processes hold take a core each
+                    threads = (
+                        plan_runs(estimates(states, {s.spec.name for s in todo}), free, limit)
+                        if free > 0
+                        else {}
+                    )
+                    if not threads and not busy:
+                        note(
+                            f"no run left can end in the {format_hours(limit.seconds_left())} left "
+                            f"(by the speeds logged so far): {', '.join(s.spec.name for s in todo)} wait"
+                        )
+                        break
+                    todo = [s for s in todo if s.spec.name in threads]
                 if not todo:
-                    busy = [s.spec.name for s in states if s.state == RUNNING]
                     if not busy:
                         break
                     say(f"waiting for {', '.join(busy)} (held by other processes)")
                     time.sleep(poll)
                     continue
-                for s in todo:
-                    _check(s.spec)
                 jobs = []
                 for s in todo:
                     overrides, how = _job(s.spec, runs_dir / s.spec.name, note)
+                    if limit is not None:
+                        overrides = _with_threads(overrides, threads[s.spec.name])
                     jobs.append(overrides)
                     tried[s.spec.name] = tried.get(s.spec.name, 0) + 1
-                    note(f"{how} {s.spec.name}" + (f" ({s.state})" if s.state in (LOST, FAILED) else ""))
+                    more = f" ({s.state})" if s.state in (LOST, FAILED) else ""
+                    if limit is not None:
+                        more += f" (torch_threads={threads[s.spec.name]})"
+                    note(f"{how} {s.spec.name}{more}")
                 launched[:] = [runs_dir / s.spec.name for s in todo]
+                launch_overrides = list(launcher)
+                if limit is not None:  # (joblib runs one job in its own process only from two workers up)
+                    launch_overrides.append(f"hydra.launcher.n_jobs={max(cores, 2)}")
                 launching.set()
+                if limit is not None:
+                    batch = {s.spec.name: threads[s.spec.name] for s in todo}
+                    threading.Thread(target=watch, args=(batch, time.time()), daemon=True).start()
                 try:
-                    returns = _launch(jobs, list(launcher), runs_dir)
+                    returns = _launch(jobs, launch_overrides, runs_dir)
                 except Exception as err:  # e.g. joblib's TerminatedWorkerError: a job was killed
                     note(f"launch ended early ({type(err).__name__}: {str(err).splitlines()[0][:200]})")
                     continue
@@ -236,16 +386,21 @@ def run_campaign(
                     sync.sync()
                 for s, ret in zip(todo, returns, strict=True):
                     code = getattr(ret, "return_value", None)
+                    name = s.spec.name
+                    if isinstance(code, int) and code >= 128 and (name in yielded or timed_out.is_set()):
+                        if name in yielded:
+                            tried[name] -= 1  # checkpointed by the runner to plan again: not an attempt
+                        continue
                     if isinstance(code, BaseException) or code not in (0, None):
-                        note(f"{s.spec.name} ended with {code!r}")
+                        note(f"{name} ended with {code!r}")
                         if isinstance(code, int) and code >= 128:
                             stop.append(code - 128)
                         else:
-                            tried[s.spec.name] = attempts  # a refused or diverged run is not retried here
+                            tried[name] = attempts  # a refused or diverged run is not retried here
+                yielded.clear()
         states = campaign_states(campaign, runs_dir, results_dir)
-        failed = any(s.state in TODO for s in states)
-        done = sum(s.done for s in states)
-        note(f"runner pid {os.getpid()} ends: {done} of {len(states)} runs done")
+        failed = any(s.state == FAILED for s in states) if limit else any(s.state in TODO for s in states)
+        note(_summary(states, before, timed_out.is_set() and limit, total_steps))
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -254,3 +409,24 @@ def run_campaign(
     if stop:
         return 128 + stop[0]
     return 1 if failed else 0
+
+
+def _summary(states: list[RunState], before: set[str], limit: TimeLimit | None, total_steps: Callable) -> str:
+    """The runner's last line: how many runs are done, which ended now, where the others stand."""
+    done = [s.spec.name for s in states if s.done]
+    why = f" at its time limit ({format_hours(limit.hours * 3600)})" if limit else ""
+    parts = [f"runner pid {os.getpid()} ends{why}: {len(done)} of {len(states)} runs done"]
+    if now := [n for n in done if n not in before]:
+        parts.append(f"ended now: {', '.join(now)}")
+    stopped = [s for s in states if s.state in (RESUMABLE, RUNNING)]
+    if stopped:
+        parts.append(
+            "stopped with a checkpoint: "
+            + ", ".join(
+                f"{s.spec.name} at env step {s.env_steps or 0:,} of {total_steps(s.spec):,}" for s in stopped
+            )
+        )
+    for state, what in ((FAILED, "failed"), (QUEUED, "not started"), (LOST, "lost")):
+        if names := [s.spec.name for s in states if s.state == state]:
+            parts.append(f"{what}: {', '.join(names)}")
+    return "; ".join(parts)
