@@ -45,3 +45,56 @@ def test_the_exploration_campaign_is_27_runs_of_cpu_pointmaze_to_150k():
     campaign = load_campaign("pointmaze_explore")
     assert len(campaign.runs) == 27 and campaign.runs[0].overrides[0] == "+experiment=cpu_pointmaze"
     assert "cell_entropy" in campaign.figures[-1].metrics
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        # item 10: a misspelt key anywhere, an unknown metric
+        (
+            "methods:\n  - {name: mega, overides: [selector=mega]}\n",
+            r"methods\[0\] \(mega\): unknown entry "
+            r"'overides' \(did you mean 'overrides'\?\); it has name, label, overrides, priority$",
+        ),
+        (
+            "methods: [{name: a}]\nfigures:\n  - {name: f, methods: [a], metrics: [cutoff], colour: red}\n",
+            r"figures\[0\] \(f\): unknown entry 'colour' ",
+        ),
+        (
+            "methods: [{name: a}]\nfigures:\n  - {name: f, methods: [a], metrics: [test_sucess]}\n",
+            r"figures\[0\].metrics: unknown metric 'test_sucess' \(did you mean 'test_success'\?\)",
+        ),
+        (
+            "methods: [{name: a}]\nfigures:\n  - {name: f, methods: [b], metrics: [test_success]}\n",
+            r"figures\[0\].methods: 'b' is no method of this campaign",
+        ),
+        ("methds: [{name: a}]\n", r"unknown entry 'methds' \(did you mean 'methods'\?\)"),
+        # item 15: malformed files
+        ("seeds: []\nmethods: [{name: a}]\n", r"seeds must be a list of non-empty seed lists"),
+        ("seeds: [[]]\nmethods: [{name: a}]\n", r"seeds must be a list of non-empty seed lists"),
+        (
+            "methods: [{name: a}]\nfigures:\n  - {methods: [a], metrics: [test_success]}\n",
+            r"figures\[0\]: needs a name of letters",
+        ),
+        ("methods: [{name: a}]\nfigures: [figure3]\n", r"figures\[0\]: must be a mapping such as"),
+        ("methods: [{name: a}]\nfigures: {name: f}\n", r"figures: must be a list, e.g. "),
+        ("methods: {name: a}\n", r"methods: must be a list, e.g. "),
+        ("- {name: a}\n", r"a campaign file is a mapping of name, experiment, .* \(this one is a list\)"),
+        ("", r"a campaign file is a mapping of .* \(this one is empty\)"),
+        ('name: "../../evil"\nmethods: [{name: a}]\n', r"name: needs a name of letters, digits"),
+    ],
+)
+def test_every_malformed_entry_is_one_line(tmp_path, text, message):
+    with pytest.raises(CampaignError, match=message) as err:
+        load_campaign(write(tmp_path, text))
+    assert "\n" not in str(err.value)
+
+
+def test_every_metric_the_shipped_campaigns_and_the_labels_name_is_known():
+    from torchrl_mega.campaign.spec import LOGGED_METRICS
+    from torchrl_mega.plotting.curves import METRIC_LABELS
+
+    assert set(METRIC_LABELS) <= LOGGED_METRICS
+    assert {"cell_entropy", "cells_reached", "density_fits", "test_success"} <= LOGGED_METRICS
+    for name in ("pointmaze", "pointmaze_explore"):
+        assert load_campaign(name).figures

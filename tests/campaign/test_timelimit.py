@@ -49,7 +49,9 @@ def test_estimates_use_the_runs_own_speed_else_the_slowest_run_of_its_method_els
     assert estimate_seconds(campaign, campaign.run("a_s0"), 0, 400, runs, results) == 30 + 40  # slowest a
     assert estimate_seconds(campaign, campaign.run("b_s1"), 0, 300, runs, results) == 300  # b_s0's
     (runs / "b_s0" / "logs" / "scalars" / "env_steps_per_s.csv").write_text("")
-    assert estimate_seconds(campaign, campaign.run("b_s1"), 0, 300, runs, results) == 30 + 20  # the slowest of any method: a_s1
+    assert (
+        estimate_seconds(campaign, campaign.run("b_s1"), 0, 300, runs, results) == 30 + 20
+    )  # the slowest of any method: a_s1
     (tmp_path / "other").mkdir()
     other = load_campaign(write_campaign(tmp_path / "other", [{"name": "c"}]))
     assert estimate_seconds(other, other.runs[0], 0, 10, runs, results) is None  # nothing measured yet

@@ -19,6 +19,7 @@ the order the methods are listed.
 
 from __future__ import annotations
 
+import difflib
 import os
 import re
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ from typing import Any
 
 import yaml
 
+from torchrl_mega.plotting.curves import METRIC_LABELS
 from torchrl_mega.training.setup import CONF_DIR
 
 __all__ = [
@@ -34,6 +36,7 @@ __all__ = [
     "Campaign",
     "CampaignError",
     "Figure",
+    "LOGGED_METRICS",
     "Method",
     "RunSpec",
     "default_results_dir",
@@ -118,6 +121,41 @@ def default_results_dir(name: str) -> Path:
     return REPO_ROOT / "results" / name
 
 
+# what train.py logs (every selector's metrics() included), for figures: a name not here is a misspelling.
+# A scalar train.py starts to log goes here too.
+LOGGED_METRICS = frozenset(
+    {
+        *METRIC_LABELS,
+        *("test_success", "test_episodes", "train_success", "intrinsic_success", "intrinsic_success_last10"),
+        *("loss_actor", "loss_critic", "q_pred", "q_target", "action_penalty"),
+        *("optim_steps", "buffer_size", "desired_goal_coverage", "env_steps_per_s", "time_ms_per_env_step"),
+        *("cells_reached", "cell_entropy", "ag_entropy", "density_fits", "density_loss"),
+        *("goal_log_density", "goal_q", "candidate_valid_fraction", "all_invalid_fraction"),
+        *("env_goal_fallbacks", "cutoff", "cutoff_floor", "omega_alpha", "omega_kl", "env_goal_fraction"),
+        *("goal_disc_loss", "goal_disc_trainings", "goal_disc_prediction", "entropy_gain_score"),
+        *("mep_fits", "mep_failed_fits", "mep_converged", "mep_trajectories", "mep_max_priority_ratio"),
+    }
+)
+TIME_SHARE = "time_share_"  # train.timing=true: time_share_<phase>
+TOP_KEYS = ("name", "experiment", "overrides", "seeds", "methods", "figures")
+METHOD_KEYS = ("name", "label", "overrides", "priority")
+FIGURE_KEYS = ("name", "title", "methods", "metrics", "x")
+FIGURE_X = ("env_steps", "wall_clock")
+
+
+def _close(word: str, known: Any) -> str:
+    close = difflib.get_close_matches(str(word), [str(k) for k in known], n=1, cutoff=0.6)
+    return f"did you mean {close[0]!r}?" if close else f"choose from {', '.join(map(str, known))}"
+
+
+def _keys(entry: dict[str, Any], known: tuple[str, ...], where: str) -> None:
+    for key in entry:
+        if key not in known:
+            raise CampaignError(
+                f"{where}: unknown entry {key!r} ({_close(key, known)}); it has {', '.join(known)}"
+            )
+
+
 def _strings(value: Any, where: str) -> tuple[str, ...]:
     if value is None:
         return ()
@@ -126,8 +164,34 @@ def _strings(value: Any, where: str) -> tuple[str, ...]:
     return tuple(str(v) for v in value)
 
 
+def _name(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not _NAME.match(value):
+        raise CampaignError(f"{where}: needs a name of letters, digits, '_', '.' or '-' (not {value!r})")
+    return value
+
+
+def _list(value: Any, where: str, example: str) -> list[Any]:
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise CampaignError(f"{where}: must be a list, e.g. {example} (not a {type(value).__name__})")
+    return value
+
+
+def _metric(metric: Any, where: str) -> str:
+    if isinstance(metric, str) and (metric in LOGGED_METRICS or metric.startswith(TIME_SHARE)):
+        return metric
+    raise CampaignError(
+        f"{where}: unknown metric {metric!r} ({_close(metric, sorted(LOGGED_METRICS))}); figures draw what "
+        "train.py logs (LOGGED_METRICS in torchrl_mega/campaign/spec.py)"
+    )
+
+
 def load_campaign(name_or_path: str | Path) -> Campaign:
     """Reads ``conf/campaign/<name>.yaml`` (or the YAML file at a path).
+
+    Every entry is checked: an unknown key (top level, a method's, a figure's), an unknown metric, a
+    misshapen entry or a name that is no plain file name is a one-line error naming it.
 
     Raises:
         CampaignError: no such campaign, or a malformed file (one line naming the entry).
@@ -147,35 +211,53 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
             "or give a campaign file's path"
         )
     try:
-        raw = yaml.safe_load(path.read_text()) or {}
+        raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise CampaignError(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from None
-    known_keys = {"name", "experiment", "overrides", "seeds", "methods", "figures"}
-    if not isinstance(raw, dict) or set(raw) - known_keys:
-        extra = sorted(set(raw) - known_keys) if isinstance(raw, dict) else []
-        raise CampaignError(f"{path}: unknown entries {extra}; a campaign has {sorted(known_keys)}")
-    name = str(raw.get("name") or path.stem)
+    except (OSError, UnicodeDecodeError) as err:
+        raise CampaignError(f"{path}: cannot be read ({err})") from None
+    if not isinstance(raw, dict):
+        raise CampaignError(
+            f"{path}: a campaign file is a mapping of {', '.join(TOP_KEYS)} (this one is "
+            + ("empty)" if raw is None else f"a {type(raw).__name__})")
+        )
+    _keys(raw, TOP_KEYS, str(path))
+    name = _name(raw.get("name", path.stem), f"{path}: name")
     base = (f"+experiment={raw['experiment']}",) if raw.get("experiment") else ()
     base += _strings(raw.get("overrides"), f"{path}: overrides")
     stages = raw.get("seeds", [[0]])
-    if not isinstance(stages, list) or not all(
-        isinstance(stage, list) and all(isinstance(s, int) for s in stage) for stage in stages
+    if (
+        not isinstance(stages, list)
+        or not stages
+        or not all(
+            isinstance(stage, list)
+            and stage
+            and all(isinstance(s, int) and not isinstance(s, bool) for s in stage)
+            for stage in stages
+        )
     ):
         raise CampaignError(
-            f"{path}: seeds must be a list of seed lists in priority order, e.g. [[0], [1, 2]]"
+            f"{path}: seeds must be a list of non-empty seed lists in priority order, e.g. [[0], [1, 2]] "
+            f"(not {stages!r})"
         )
     methods: dict[str, Method] = {}
-    for i, entry in enumerate(raw.get("methods") or []):
-        if not isinstance(entry, dict) or not _NAME.match(str(entry.get("name", ""))):
-            raise CampaignError(f"{path}: methods[{i}] needs a name of letters, digits, '_', '.' or '-'")
-        if entry["name"] in methods:
-            raise CampaignError(f"{path}: method {entry['name']!r} is listed twice")
-        overrides = _strings(entry.get("overrides"), f"{path}: methods[{i}].overrides")
+    for i, entry in enumerate(
+        _list(raw.get("methods"), f"{path}: methods", "[{name: mega, overrides: [selector=mega]}]")
+    ):
+        where = f"{path}: methods[{i}]"
+        if not isinstance(entry, dict):
+            raise CampaignError(
+                f"{where}: must be a mapping such as {{name: mega, overrides: [selector=mega]}}"
+            )
+        method = _name(entry.get("name"), where)
+        _keys(entry, METHOD_KEYS, f"{where} ({method})")
+        if method in methods:
+            raise CampaignError(f"{path}: method {method!r} is listed twice")
+        overrides = _strings(entry.get("overrides"), f"{where}.overrides")
         priority = entry.get("priority", 0)
         if not isinstance(priority, int) or isinstance(priority, bool):
-            raise CampaignError(f"{path}: methods[{i}].priority must be an integer (0 first, default 0)")
-        label = str(entry.get("label", entry["name"]))
-        methods[entry["name"]] = Method(entry["name"], label, overrides, priority)
+            raise CampaignError(f"{where}.priority must be an integer (0 first, default 0)")
+        methods[method] = Method(method, str(entry.get("label", method)), overrides, priority)
     if not methods:
         raise CampaignError(f"{path}: no methods")
     runs = [
@@ -188,22 +270,35 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     ]
     if len({r.name for r in runs}) != len(runs):
         raise CampaignError(f"{path}: a seed is listed in two stages")
-    figures = []
-    for i, entry in enumerate(raw.get("figures") or []):
-        missing = [m for m in entry.get("methods", []) if m not in methods]
-        if missing or not entry.get("metrics"):
-            raise CampaignError(
-                f"{path}: figures[{i}] needs metrics and methods of this campaign (not {missing})"
-            )
-        if entry.get("x", "env_steps") not in ("env_steps", "wall_clock"):
-            raise CampaignError(f"{path}: figures[{i}].x must be env_steps or wall_clock")
+    figures: list[Figure] = []
+    example = "[{name: figure3, methods: [mega], metrics: [test_success]}]"
+    for i, entry in enumerate(_list(raw.get("figures"), f"{path}: figures", example)):
+        where = f"{path}: figures[{i}]"
+        if not isinstance(entry, dict):
+            raise CampaignError(f"{where}: must be a mapping such as {example[1:-1]}")
+        figure = _name(entry.get("name"), where)
+        _keys(entry, FIGURE_KEYS, f"{where} ({figure})")
+        if figure in {f.name for f in figures}:
+            raise CampaignError(f"{path}: figure {figure!r} is listed twice")
+        names = _list(entry.get("methods"), f"{where}.methods", "[mega, her]")
+        metrics = _list(entry.get("metrics"), f"{where}.metrics", "[test_success]")
+        if not names or not metrics:
+            raise CampaignError(f"{where} ({figure}): needs methods and metrics, e.g. {example[1:-1]}")
+        for method in names:
+            if method not in methods:
+                raise CampaignError(
+                    f"{where}.methods: {method!r} is no method of this campaign ({_close(method, methods)})"
+                )
+        x = entry.get("x", "env_steps")
+        if x not in FIGURE_X:
+            raise CampaignError(f"{where}.x must be env_steps or wall_clock (not {x!r})")
         figures.append(
             Figure(
-                str(entry["name"]),
-                str(entry.get("title", entry["name"])),
-                tuple(entry["methods"]),
-                tuple(entry["metrics"]),
-                entry.get("x", "env_steps"),
+                figure,
+                str(entry.get("title", figure)),
+                tuple(names),
+                tuple(_metric(m, f"{where}.metrics") for m in metrics),
+                x,
             )
         )
     return Campaign(name, path, runs, methods, figures)
