@@ -241,6 +241,8 @@ def main(cfg: DictConfig) -> float:
 def _exit_on_disk_error(message: str) -> None:
     print(f"error: {message}", file=sys.stderr, flush=True)
     sys.stdout.flush()
+    if __name__ != "__main__":  # main() called by a process that goes on (a campaign job): end the call only
+        raise SystemExit(1)
     os._exit(1)  # not sys.exit: the logs' file objects would fail again at exit, each with a traceback
 
 

@@ -89,6 +89,14 @@ def wait_for(condition, timeout=300):
     raise AssertionError("timed out")
 
 
+def alive(pid):
+    """Whether process ``pid`` exists and is no zombie (read from /proc: no signal is sent)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] not in "ZX"
+    except (OSError, IndexError):
+        return False
+
+
 def checkpointed(run_dir):
     return lambda: any((run_dir / "checkpoints").glob("[0-9]*/MANIFEST.json"))
 
@@ -153,8 +161,13 @@ def test_restart_after_kill_9_of_the_runner_resumes_a_second_runner_is_refused_a
         assert second.returncode == 2
         assert f"campaign tiny is already being run (runner pid {runner.pid}" in second.stderr
         assert second.stderr.strip().splitlines()[-1].startswith("error: campaign tiny is already being run")
-        os.kill(runner.pid, signal.SIGKILL)  # the runner alone: its jobs may go on, holding their runs
+        jobs = [lock_holder(tmp_path / "runs" / name) for name in ("mega_s0", "her_s0")]
+        assert all(jobs) and runner.pid not in jobs
+        os.kill(runner.pid, signal.SIGKILL)  # the runner alone
         runner.wait()
+        # its workers end with it: the jobs checkpoint (as on SIGTERM) and the worker processes exit
+        wait_for(lambda: not any(alive(pid) for pid in jobs), timeout=180)
+        assert set(states(campaign).values()) <= {"resumable", "finished"}
     finally:
         if runner.poll() is None:
             os.killpg(runner.pid, signal.SIGKILL)
@@ -242,3 +255,59 @@ def test_the_pointmaze_campaign_lists_every_run_in_priority_order():
     mep = campaign.run("mep_s0").overrides
     assert "selector=env" in mep and "train.mep=true" in mep and "train.stop_at_success=true" in mep
     assert campaign.runs[0].overrides[0] == "+experiment=cpu_pointmaze_solve"
+
+
+def _two_runs(tmp_path, first, second):
+    path = tmp_path / "two.yaml"
+    methods = [{"name": "a", "overrides": first}, {"name": "b", "overrides": second}]
+    path.write_text(yaml.safe_dump({"name": "two", "overrides": TINY, "seeds": [[0]], "methods": methods}))
+    return path
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_a_disk_error_in_a_job_fails_its_run_in_one_line_and_the_others_go_on(tmp_path, jobs):
+    import resource
+
+    # files over 512 KiB are refused (EFBIG, as a full disk): run a's checkpoints (a large agent) cannot be
+    # written, run b's (test_train's tiny agent) can
+    big = ["selector=env", "agent.hidden=[256,256]"]
+    path = _two_runs(tmp_path, big, ["selector=env"])
+    limit = 512 * 1024
+    proc = subprocess.run(
+        _args(path, "--jobs", jobs),
+        capture_output=True,
+        text=True,
+        timeout=480,
+        env=_env(),
+        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)),
+    )
+    assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert states(path) == {"a_s0": "failed", "b_s0": "finished"}
+    assert "a_s0 failed: exit 1: error: checkpoint " in proc.stdout and "could not be written" in proc.stdout
+    status = cli(path, "status").stdout
+    assert "a_s0  failed: exit 1: error: checkpoint " in status
+    log = campaign_log(path)
+    assert log.count("start a_s0") == 1 and "launch ended early" not in log  # no worker died
+    assert_whole_run(tmp_path / "runs" / "b_s0")
+
+
+def test_ctrl_c_in_the_runners_first_seconds_is_one_line(tmp_path, campaign):
+    for seconds in (1.0, 8.0):
+        runner = subprocess.Popen(
+            _args(campaign, "--jobs", "2"),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=_env(),
+            start_new_session=True,
+        )
+        try:
+            time.sleep(seconds)
+            os.killpg(runner.pid, signal.SIGINT)  # a terminal's Ctrl-C: the whole process group
+            out, err = runner.communicate(timeout=120)
+        finally:
+            if runner.poll() is None:
+                os.killpg(runner.pid, signal.SIGKILL)
+        errors = [line for line in err.splitlines() if line.strip() and "gymnasium" not in line]
+        assert runner.returncode == 130 and "Traceback" not in out + err, err[-3000:]
+        assert len(errors) <= 1 and "stopped" in (out + err), (out, err)

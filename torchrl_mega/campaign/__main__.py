@@ -8,9 +8,13 @@ the figures from the results folder.
 from __future__ import annotations
 
 import argparse
+import difflib
 import os
+import signal
 import sys
 from pathlib import Path
+
+from torchrl_mega.campaign.spec import CampaignError
 
 COMMANDS = ("run", "status", "plot")
 RUNS_HELP = (
@@ -24,8 +28,12 @@ def _parser() -> argparse.ArgumentParser:
         description="Run a campaign of train.py runs (conf/campaign/), show its status, plot its figures.",
     )
     parser.add_argument("campaign", help="a campaign name (conf/campaign/<name>.yaml) or file")
-    parser.add_argument("command", nargs="?", default="run", choices=COMMANDS)
-    parser.add_argument("overrides", nargs="*", help="hydra.launcher.<field>=... settings (run only)")
+    parser.add_argument(
+        "rest",
+        nargs="*",
+        metavar="[run | status | plot] [hydra.launcher.<field>=...]",
+        help="the command (default: run), then hydra.launcher settings (run only)",
+    )
     parser.add_argument("--runs-dir", type=Path, help=RUNS_HELP)
     parser.add_argument("--results-dir", type=Path, help="results copies (default: results/<name>)")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at once (joblib)")
@@ -41,14 +49,30 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command(rest: list[str]) -> tuple[str, list[str]]:
+    """``(command, overrides)`` from what follows the campaign: the command may be left out."""
+    if not rest or "=" in rest[0]:
+        return "run", rest
+    if rest[0] not in COMMANDS:
+        close = difflib.get_close_matches(rest[0], COMMANDS, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise CampaignError(f"unknown command {rest[0]!r} ({hint}choose {', '.join(COMMANDS)})")
+    return rest[0], rest[1:]
+
+
 def main(argv: list[str] | None = None) -> int:
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # (importing, it was one line and an exit)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print("stopped (Ctrl-C) before the runner started: nothing was written", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    # the command may be left out: `pointmaze hydra.launcher.n_jobs=2` runs
-    if len(argv) > 1 and not argv[1].startswith("-") and argv[1] not in COMMANDS:
-        argv.insert(1, "run")
-    args = _parser().parse_args(argv)
+    args = _parser().parse_intermixed_args(argv)  # (options anywhere: CAMPAIGN --runs-dir D status)
     from torchrl_mega.campaign import (
-        CampaignError,
         campaign_runner_pid,
         campaign_states,
         default_results_dir,
@@ -62,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     from torchrl_mega.campaign.spec import REPO_ROOT
 
     try:
+        args.command, args.overrides = _command(args.rest)
         if args.jobs < 1:
             raise CampaignError(f"--jobs={args.jobs}: must be >= 1")
         campaign = load_campaign(args.campaign)
@@ -69,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         results_dir = (args.results_dir or default_results_dir(campaign.name)).expanduser().resolve()
         if args.command != "run" and args.overrides:
             raise CampaignError(f"{args.overrides[0]}: settings only go with run")
+        if args.command != "run" and args.hours is not None:
+            raise CampaignError("--hours goes with run")
         if args.command == "status":
             states = campaign_states(campaign, runs_dir, results_dir)
             print(format_status(campaign, states, runs_dir, campaign_runner_pid(runs_dir)))

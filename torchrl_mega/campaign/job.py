@@ -9,10 +9,14 @@ happens inside ``main`` (``RunStopped.hand_over``), before this returns.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib.util
 import json
 import os
+import signal
 import sys
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
@@ -24,10 +28,11 @@ from torchrl_mega.campaign.state import FAILURE_FILE
 from torchrl_mega.training.progress import SUMMARY_FILE
 from torchrl_mega.training.setup import CONF_DIR
 
-__all__ = ["JOB_LOG", "STOP_FILE", "run_train", "stop_requested"]
+__all__ = ["JOB_LOG", "RUNNER_ENV", "STOP_FILE", "JobExit", "run_train", "stop_requested"]
 
 JOB_LOG = "job.log"
 STOP_FILE = "runner.stop"  # in the runs directory: the runner was stopped by this signal; queued jobs skip
+RUNNER_ENV = "TORCHRL_MEGA_CAMPAIGN_RUNNER"  # the runner's pid, for its launcher's worker processes
 TRAIN_SCRIPT = CONF_DIR.parent / "train.py"
 _MODULE = "_torchrl_mega_train_script"
 
@@ -94,39 +99,121 @@ def stop_requested(runs_dir: Path) -> int | None:
         return None
 
 
-def run_train(cfg: DictConfig) -> int:
+class JobExit(int):
+    """A job's exit status (an ``int``) with its one-line ``message`` (empty when it succeeded)."""
+
+    message: str
+
+    def __new__(cls, code: int, message: str = "") -> JobExit:
+        exit_ = super().__new__(cls, code)
+        exit_.message = message
+        return exit_
+
+    def __reduce__(self) -> tuple:  # (joblib's workers send it back pickled)
+        return JobExit, (int(self), self.message)
+
+
+class _StoppedBeforeTraining(BaseException):
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _stop_before_training(signum: int, frame: object) -> None:
+    """SIGINT / SIGTERM before ``train.py``'s ``RunGuard`` takes them (building the run): the job ends at
+    once; a resumed run's checkpoint is untouched, a new run starts again next time."""
+    raise _StoppedBeforeTraining(signum)
+
+
+_job_running = threading.Event()
+_watchdog: list[threading.Thread] = []
+
+
+def _watch_runner(parent: int) -> None:
+    """Ends this worker process when its runner is gone (``kill -9``): a running job is stopped as by
+    SIGTERM (it checkpoints) first; an idle worker exits at once."""
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    if _job_running.is_set():
+        os.kill(os.getpid(), signal.SIGTERM)
+        while _job_running.is_set():
+            time.sleep(0.2)
+    os._exit(128 + signal.SIGTERM)
+
+
+def _start_watchdog() -> None:
+    """In a launcher's worker process (not the runner itself, named by ``RUNNER_ENV``): watch the runner."""
+    runner = os.environ.get(RUNNER_ENV)
+    if _watchdog or not runner or str(os.getpid()) == runner or os.getppid() != int(runner):
+        return
+    _watchdog.append(threading.Thread(target=_watch_runner, args=(int(runner),), daemon=True))
+    _watchdog[0].start()
+
+
+def run_train(cfg: DictConfig) -> JobExit:
     """Runs ``train.py``'s ``main`` on ``cfg`` in the job's output directory; returns its exit status
-    (0: finished or already finished, 2: refused or a bad setting, 3: diverged, 128 + n: stopped by
-    signal n after a checkpoint)."""
+    (0: finished or already finished, 1: an error, 2: refused or a bad setting, 3: diverged, 128 + n:
+    stopped by signal n, after a checkpoint if training had begun) with the failure's one line.
+
+    A job in a worker process of the runner ends with it: a runner killed with SIGKILL stops its jobs as
+    SIGTERM would (they checkpoint), and its idle workers exit."""
+    _start_watchdog()
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    failure = run_dir / FAILURE_FILE
-    failure.unlink(missing_ok=True)
     log = run_dir / JOB_LOG
+    failure = run_dir / FAILURE_FILE
     if signum := stop_requested(run_dir.parent):  # a launcher still handing out queued jobs: none starts
-        with open(log, "a") as fh:
-            fh.write(
-                f"not started: the campaign runner was stopped (signal {signum}); run it again to go on\n"
-            )
-        return 128 + signum
+        with contextlib.suppress(OSError):
+            with open(log, "a") as fh:
+                fh.write(
+                    f"not started: the campaign runner was stopped (signal {signum}); run it again to go on\n"
+                )
+        return JobExit(128 + signum)
     code: int | str | None = 0
     message = ""
-    with _output_to(log):
-        try:
-            _train_script().main(cfg)
-        except SystemExit as exit_:
-            if isinstance(exit_.code, int) and exit_.code < 0:  # submitit's exit after requeuing the job
-                raise
-            code = exit_.code
-        except Exception as err:  # a traceback: kept in job.log, reported in one line
-            import traceback
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = (
+        {s: signal.signal(s, _stop_before_training) for s in (signal.SIGINT, signal.SIGTERM)}
+        if (
+            in_main and os.environ.get(RUNNER_ENV) != str(os.getpid())  # (the runner's own handlers stay)
+        )
+        else {}
+    )
+    _job_running.set()
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        failure.unlink(missing_ok=True)
+        with _output_to(log):
+            try:
+                _train_script().main(cfg)
+            except SystemExit as exit_:
+                if isinstance(exit_.code, int) and exit_.code < 0:  # submitit's exit after requeuing the job
+                    raise
+                code = exit_.code
+            except _StoppedBeforeTraining as stopped:
+                code = 128 + stopped.signum
+                print(f"stopped by signal {stopped.signum} while not training: its checkpoints are unchanged")
+            except Exception as err:  # a traceback: kept in job.log, reported in one line
+                import traceback
 
-            traceback.print_exc()
-            code, message = 1, f"{type(err).__name__}: {err}"
-    code = code if isinstance(code, int) else (0 if code is None else 1)
-    if code == 0 and not (run_dir / SUMMARY_FILE).is_file():
-        _summary_from_checkpoint(run_dir)  # resume= of a run killed between its last checkpoint and summary
+                traceback.print_exc()
+                code, message = 1, f"{type(err).__name__}: {err}"
+            finally:
+                gc.collect()  # the run's files closed here: what they fail to flush goes to job.log
+        code = code if isinstance(code, int) else (0 if code is None else 1)
+        if code == 0 and not (run_dir / SUMMARY_FILE).is_file():
+            _summary_from_checkpoint(
+                run_dir
+            )  # resume= of a run killed between its last checkpoint and summary
+    except _StoppedBeforeTraining as stopped:
+        code = 128 + stopped.signum
+    except OSError as err:  # the run directory cannot be written (a full or read-only disk)
+        code, message = 1, f"cannot write into {run_dir}: {err.strerror or err}"
+    finally:
+        _job_running.clear()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     if code != 0 and code < 128:  # (128 + n: a clean stop by signal n, resumable)
-        message = message or _last_line(log)
-        failure.write_text(json.dumps({"exit": code, "message": f"exit {code}: {message}"}) + "\n")
-    return code
+        message = f"exit {code}: {message or _last_line(log)}"
+        with contextlib.suppress(OSError):  # (a full disk: the runner still reports the line)
+            failure.write_text(json.dumps({"exit": code, "message": message}) + "\n")
+    return JobExit(code, message)

@@ -7,6 +7,7 @@ wall-clock hours. A method with an unfinished seed is drawn dashed and says so i
 
 from __future__ import annotations
 
+import contextlib
 import math
 from pathlib import Path
 
@@ -134,6 +135,18 @@ def draw_figure(campaign: Campaign, figure: Figure, results_dir: str | Path) -> 
     return fig
 
 
+def _save(fig: MplFigure, path: Path) -> Path:
+    """:func:`save_figure`, with a folder that cannot be written as one line (and no half-written file)."""
+    if path.parent.exists() and not path.parent.is_dir():
+        raise CampaignError(f"--out {path.parent}: is a file, not a folder")
+    try:
+        return save_figure(fig, path)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            path.unlink(missing_ok=True)
+        raise CampaignError(f"cannot write the figure {path} ({err.strerror or err}): choose --out") from None
+
+
 def plot_campaign(campaign: Campaign, results_dir: str | Path, out_dir: str | Path) -> list[Path]:
     """Draws every figure of ``campaign`` that has results into ``out_dir/<figure>.png``; returns the
     files written.
@@ -151,7 +164,7 @@ def plot_campaign(campaign: Campaign, results_dir: str | Path, out_dir: str | Pa
         except PlotInputError as err:
             raise CampaignError(f"figure {figure.name}: {err}") from None
         if fig is not None:
-            written.append(save_figure(fig, Path(out_dir) / f"{figure.name}.png"))
+            written.append(_save(fig, Path(out_dir) / f"{figure.name}.png"))
     if not written and campaign.figures:
         raise CampaignError(f"{results_dir}: no results of campaign {campaign.name}'s runs yet")
     return written

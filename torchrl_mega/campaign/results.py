@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -47,8 +48,12 @@ def _signature(run_dir: Path, files: list[Path]) -> tuple:
 def _replace(dst: Path, data: bytes) -> None:
     dst.parent.mkdir(parents=True, exist_ok=True)
     tmp = dst.with_name(f".{dst.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, dst)
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, dst)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # (a full disk: no half-written copy is left behind)
+        raise
 
 
 def copy_results(run_dir: str | Path, dest: str | Path) -> list[Path]:
@@ -94,14 +99,26 @@ class ResultsSync:
     """Copies every run's artefacts whose files changed, every ``every`` seconds in a background thread
     (so a checkpoint's logs reach the repository within ``every`` seconds), and once more on exit.
 
+    A copy the disk refuses (full, read-only) is retried at every pass; ``problem`` says what failed until
+    a pass copies everything, and ``on_problem`` hears of each new problem once.
+
     Args:
         run_dirs: ``{run name: its run directory}``.
         results_dir: the campaign's results folder (``<results_dir>/<run name>/``).
         every: seconds between passes.
+        on_problem: called with a one-line description of a copy that failed.
     """
 
-    def __init__(self, run_dirs: dict[str, Path], results_dir: Path, every: float = 60.0) -> None:
+    def __init__(
+        self,
+        run_dirs: dict[str, Path],
+        results_dir: Path,
+        every: float = 60.0,
+        on_problem: Callable[[str], None] | None = None,
+    ) -> None:
         self.run_dirs, self.results_dir, self.every = run_dirs, Path(results_dir), float(every)
+        self.on_problem = on_problem
+        self.problem: str | None = None
         self._seen: dict[str, tuple] = {}
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -109,24 +126,32 @@ class ResultsSync:
 
     def sync(self) -> list[str]:
         """One pass; returns the runs copied."""
-        copied = []
+        copied, problems = [], []
         with self._lock:
             for name, run_dir in self.run_dirs.items():
                 if not run_dir.is_dir():
                     continue
                 signature = _signature(run_dir, _sources(run_dir))
                 if signature and signature != self._seen.get(name):
-                    copy_results(run_dir, self.results_dir / name)
+                    try:
+                        copy_results(run_dir, self.results_dir / name)
+                    except OSError as err:
+                        where = err.filename or self.results_dir / name
+                        problems.append(f"cannot write {where} ({err.strerror or err})")
+                        continue
                     self._seen[name] = signature
                     copied.append(name)
+            problem = None
+            if problems:
+                problem = problems[0] + (f" and {len(problems) - 1} more" if len(problems) > 1 else "")
+                if problem != self.problem and self.on_problem is not None:
+                    self.on_problem(f"results copy: {problem}; retried at the next pass")
+            self.problem = problem
         return copied
 
     def _loop(self) -> None:
         while not self._stop.wait(self.every):
-            try:
-                self.sync()
-            except OSError:  # e.g. a disk full for a moment: the next pass copies again
-                continue
+            self.sync()
 
     def __enter__(self) -> ResultsSync:
         self.sync()

@@ -13,8 +13,10 @@ a second runner on the same campaign (each run directory has its own, ``RunGuard
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -28,7 +30,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.plugins import Plugins
 from hydra.types import HydraContext, RunMode
 
-from torchrl_mega.campaign.job import STOP_FILE, run_train
+from torchrl_mega.campaign.job import RUNNER_ENV, STOP_FILE, run_train
 from torchrl_mega.campaign.results import ResultsSync
 from torchrl_mega.campaign.spec import Campaign, CampaignError, RunSpec
 from torchrl_mega.campaign.state import (
@@ -83,12 +85,33 @@ def campaign_runner_pid(runs_dir: Path) -> int | None:
 def _lock(campaign: Campaign, runs_dir: Path) -> int | None:
     try:
         return acquire_lock(runs_dir)
-    except ConfigError:
+    except ConfigError as err:
         pid = lock_holder(runs_dir)
+        if pid is None:  # not held: the lock file could not be written
+            raise CampaignError(f"{err}; {_RUNS_FIX}") from None
         raise CampaignError(
             f"campaign {campaign.name} is already being run (runner pid {pid or '?'}, runs in {runs_dir}): "
             f"one runner per campaign; see python -m torchrl_mega.campaign {campaign.name} status"
         ) from None
+
+
+_RUNS_FIX = "make it writable, free some space or choose another with --runs-dir"
+_RESULTS_FIX = "make it writable, free some space or choose another with --results-dir"
+
+
+def writable_dir(path: Path, what: str, fix: str) -> None:
+    """Raises a one-line :class:`CampaignError` unless ``path`` is (or can be made) a folder that takes a
+    few KiB (a full disk refuses them)."""
+    try:
+        if path.exists() and not path.is_dir():
+            raise CampaignError(f"the {what} {path} is a file, not a folder: {fix}")
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path) as fh:
+            fh.write(b"\0" * 4096)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as err:
+        raise CampaignError(f"cannot write to the {what} {path} ({err.strerror or err}): {fix}") from None
 
 
 def _check(spec: RunSpec) -> Any:
@@ -225,14 +248,15 @@ def run_campaign(
         except ValueError as err:
             raise CampaignError(str(err)) from None
     cores = _launcher_cores(launcher)
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    lock = _lock(campaign, runs_dir)
     log_path = runs_dir / CAMPAIGN_LOG
 
     def note(line: str) -> None:
         say(line)
-        with open(log_path, "a") as fh:
-            fh.write(f"{datetime.now().isoformat(timespec='seconds')} {line}\n")
+        try:
+            with open(log_path, "a") as fh:
+                fh.write(f"{datetime.now().isoformat(timespec='seconds')} {line}\n")
+        except OSError:  # a full runs disk: the line is still on the terminal
+            pass
 
     stop: list[int] = []
     timed_out = threading.Event()
@@ -240,7 +264,6 @@ def run_campaign(
     signalled: set[tuple[Path, int]] = set()
     yielded: set[str] = set()  # runs the runner checkpointed to plan again (not a stop, not an attempt)
     launching = threading.Event()
-    (runs_dir / STOP_FILE).unlink(missing_ok=True)  # (under the campaign's lock: an earlier runner's stop)
 
     def terminate(run_dir: Path) -> None:  # the job checkpoints and exits
         if (pid := lock_holder(run_dir)) and pid != os.getpid() and (run_dir, pid) not in signalled:
@@ -256,7 +279,8 @@ def run_campaign(
     terminating: list[threading.Thread] = []
 
     def stop_jobs(signum: int) -> None:
-        (runs_dir / STOP_FILE).write_text(f"{signum}\n")  # jobs the launcher has not started yet skip
+        with contextlib.suppress(OSError):  # jobs the launcher has not started yet skip
+            (runs_dir / STOP_FILE).write_text(f"{signum}\n")
         for run_dir in launched:
             terminate(run_dir)
         if not terminating:
@@ -318,14 +342,29 @@ def run_campaign(
                         return
             time.sleep(look)
 
+    os.environ[RUNNER_ENV] = str(os.getpid())  # (its launcher's workers end with it: .job)
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    lock: int | None = None
     tried: dict[str, int] = {}
-    before = {s.spec.name for s in campaign_states(campaign, runs_dir, results_dir) if s.done}
     failed = False
     try:
+        # every run still to do is checked before anything is written (a bad override: one line, nothing)
+        for s in campaign_states(campaign, runs_dir, results_dir):
+            if s.state in TODO and not stop:
+                total_steps(s.spec)
+        if stop:
+            say(f"stopped (signal {stop[0]}) before the runner started: nothing was written")
+            return 128 + stop[0]
+        writable_dir(results_dir, "results folder", _RESULTS_FIX)
+        writable_dir(runs_dir, "runs directory", _RUNS_FIX)
+        lock = _lock(campaign, runs_dir)
+        # (under the campaign's lock: an earlier runner's stop)
+        (runs_dir / STOP_FILE).unlink(missing_ok=True)
+        before = {s.spec.name for s in campaign_states(campaign, runs_dir, results_dir) if s.done}
         until = f", for {format_hours(limit.hours * 3600)}" if limit else ""
         note(f"runner pid {os.getpid()} on campaign {campaign.name} ({len(campaign.runs)} runs{until})")
-        with ResultsSync({r.name: runs_dir / r.name for r in campaign.runs}, results_dir, sync_every) as sync:
+        run_dirs = {r.name: runs_dir / r.name for r in campaign.runs}
+        with ResultsSync(run_dirs, results_dir, sync_every, on_problem=note) as sync:
             while not stop and not timed_out.is_set():
                 states = campaign_states(campaign, runs_dir, results_dir)
                 todo = [s for s in states if s.state in TODO and tried.get(s.spec.name, 0) < attempts]
@@ -391,15 +430,19 @@ def run_campaign(
                         if name in yielded:
                             tried[name] -= 1  # checkpointed by the runner to plan again: not an attempt
                         continue
-                    if isinstance(code, BaseException) or code not in (0, None):
-                        note(f"{name} ended with {code!r}")
-                        if isinstance(code, int) and code >= 128:
-                            stop.append(code - 128)
-                        else:
-                            tried[name] = attempts  # a refused or diverged run is not retried here
+                    if isinstance(code, int) and code >= 128:
+                        note(f"{name} stopped by signal {code - 128}")
+                        stop.append(code - 128)
+                    elif isinstance(code, BaseException) or code not in (0, None):
+                        why = getattr(code, "message", "") or f"{code!r}"
+                        note(f"{name} failed: {why}")
+                        tried[name] = attempts  # a refused or diverged run is not retried here
                 yielded.clear()
         states = campaign_states(campaign, runs_dir, results_dir)
         failed = any(s.state == FAILED for s in states) if limit else any(s.state in TODO for s in states)
+        if sync.problem:  # the copies of some runs could not be written: runs and results disagree
+            note(f"results not all copied: {sync.problem}")
+            failed = True
         note(_summary(states, before, timed_out.is_set() and limit, total_steps))
     finally:
         for s, handler in previous.items():
