@@ -139,12 +139,39 @@ def test_runs_copy_results_skip_finished_runs_and_plot(campaign, tmp_path):
     again = cli(campaign, "--jobs", "2")
     assert again.returncode == 0
     assert campaign_log(campaign).count("start mega_s0") == 1 and "resume" not in campaign_log(campaign)
+    # the campaign file edited after the runs ended: a raised budget extends its run, another change is
+    # reported and the run kept
+    spec = yaml.safe_load(campaign.read_text())
+    spec["methods"][0]["overrides"].append("train.total_steps=600")
+    spec["methods"][1]["overrides"].append("agent.hidden=[32]")
+    campaign.write_text(yaml.safe_dump(spec))
+    status = cli(campaign, "status").stdout
+    assert "mega_s0  finished at env step 400 (the campaign file changed since it was launched: " in status
+    assert "train.total_steps=400 -> 600" in status and "agent.hidden=[16] -> [32]" in status
+    edited = cli(campaign, "--jobs", "2")
+    assert edited.returncode == 0, edited.stdout[-2000:] + edited.stderr[-2000:]
+    assert (
+        "extend mega_s0 from 400 to 600 env steps (the campaign file raised train.total_steps)"
+        in edited.stdout
+    )
+    assert (
+        "her_s0 ended with other settings than the campaign file now gives (agent.hidden=[16] -> [32]); kept"
+        in (edited.stdout)
+    )
+    assert_whole_run(tmp_path / "runs" / "mega_s0", steps=600)
+    assert_whole_run(tmp_path / "results" / "mega_s0", steps=600)
+    assert "mega_s0  finished at env step 600\n" in cli(campaign, "status").stdout
     # the figures come from the results folder alone: the run directories may be gone
     os.rename(tmp_path / "runs", tmp_path / "runs.gone")
     assert states(campaign) == {"mega_s0": "finished", "her_s0": "finished"}  # the results say so
     plot = cli(campaign, "plot", "--out", str(tmp_path / "figures"))
     assert plot.returncode == 0, plot.stderr[-2000:]
     assert sorted(p.name for p in (tmp_path / "figures").iterdir()) == ["hours.png", "success.png"]
+    (tmp_path / "file").write_text("")
+    unwritable = cli(campaign, "plot", "--out", str(tmp_path / "file" / "figures"))
+    assert unwritable.returncode == 2 and unwritable.stderr.strip().splitlines()[-1].startswith(
+        f"error: cannot write the figure {tmp_path / 'file' / 'figures' / 'success.png'} (Not a directory)"
+    )
 
 
 def test_restart_after_kill_9_of_the_runner_resumes_a_second_runner_is_refused_a_lost_run_restarts(
@@ -239,7 +266,41 @@ def test_bad_campaign_input_is_one_line(tmp_path, campaign):
     bad.write_text(yaml.safe_dump({"methods": [{"name": "m", "overrides": ["selector=nope"]}]}))
     proc = cli(bad, "--jobs", "1", timeout=300)
     last = proc.stderr.strip().splitlines()[-1]  # (after gymnasium-robotics' import notice)
-    assert proc.returncode == 2 and last == "error: run m_s0: In 'config': Could not find 'selector/nope'"
+    assert proc.returncode == 2 and last.startswith(
+        "error: run m_s0: unknown selector 'nope': choose one of "
+    )
+    assert not (tmp_path / "runs").exists()  # refused before anything is written
+
+
+def test_cli_order_commands_and_override_errors_are_one_line(tmp_path, campaign, capsys):
+    from torchrl_mega.campaign.__main__ import main
+
+    dirs = ["--runs-dir", str(tmp_path / "runs"), "--results-dir", str(tmp_path / "results")]
+    assert main([str(campaign), *dirs, "status"]) == 0  # the command after the options
+    assert "campaign tiny (2 runs in " in capsys.readouterr().out
+    assert main([str(campaign), "runn", *dirs]) == 2
+    assert (
+        capsys.readouterr().err
+        == "error: unknown command 'runn' (did you mean 'run'? choose run, status, plot)\n"
+    )
+    assert main([str(campaign), "status", "--hours", "1", *dirs]) == 2
+    assert capsys.readouterr().err == "error: --hours goes with run\n"
+    typo = tmp_path / "typo.yaml"
+    typo.write_text(yaml.safe_dump({"methods": [{"name": "m", "overrides": ["train.totl_steps=5"]}]}))
+    assert main([str(typo), *dirs]) == 2
+    assert capsys.readouterr().err == (
+        "error: run m_s0: train.totl_steps: not a setting (did you mean train.total_steps? every setting "
+        "with its default: torchrl_mega/config.py)\n"
+    )
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "results").exists()  # nothing written
+    (tmp_path / "file").write_text("")
+    assert (
+        main([str(campaign), "--runs-dir", str(tmp_path / "runs"), "--results-dir", str(tmp_path / "file")])
+        == 2
+    )
+    assert capsys.readouterr().err.startswith(
+        f"error: the results folder {tmp_path / 'file'} is a file, not a folder"
+    )
 
 
 def test_the_pointmaze_campaign_lists_every_run_in_priority_order():
@@ -311,3 +372,27 @@ def test_ctrl_c_in_the_runners_first_seconds_is_one_line(tmp_path, campaign):
         errors = [line for line in err.splitlines() if line.strip() and "gymnasium" not in line]
         assert runner.returncode == 130 and "Traceback" not in out + err, err[-3000:]
         assert len(errors) <= 1 and "stopped" in (out + err), (out, err)
+
+
+def test_status_checks_checkpoints_and_the_results_copy(campaign, tmp_path):
+    runs, results = tmp_path / "runs", tmp_path / "results"
+    for number in ("000001", "000002"):  # both checkpoints of mega_s0 truncated
+        checkpoint = runs / "mega_s0" / "checkpoints" / number
+        checkpoint.mkdir(parents=True)
+        (checkpoint / "state.pt").write_bytes(b"0" * 10)
+        (checkpoint / "MANIFEST.json").write_text(json.dumps({"version": 1, "files": {"state.pt": [100, 0]}}))
+    scalars = runs / "her_s0" / "logs" / "scalars"  # her_s0 finished; its results copy lacks the summary
+    scalars.mkdir(parents=True)
+    (scalars / "test_success.csv").write_text("400,0.5\n")
+    (runs / "her_s0" / "summary.json").write_text(json.dumps({"env_steps": 400, "end": "budget"}))
+    (results / "her_s0" / "logs" / "scalars").mkdir(parents=True)
+    (results / "her_s0" / "logs" / "scalars" / "test_success.csv").write_text("400,0.5\n")
+    status = cli(campaign, "status", timeout=300).stdout
+    assert (
+        "mega_s0  lost (no intact checkpoint (000002: state.pt has 10 bytes instead of 100; 000001: state.pt "
+        "has 10 bytes instead of 100); results to env step ?): restarts from scratch"
+    ) in status
+    assert (
+        "her_s0   finished at env step 400 (its results copy lacks summary.json: the runner copies it)"
+        in status
+    )

@@ -14,6 +14,7 @@ a second runner on the same campaign (each run directory has its own, ``RunGuard
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import tempfile
@@ -36,17 +37,23 @@ from torchrl_mega.campaign.spec import Campaign, CampaignError, RunSpec
 from torchrl_mega.campaign.state import (
     FAILED,
     FAILURE_FILE,
+    FINISHED,
     LOST,
     QUEUED,
     RESUMABLE,
+    RUN_FILE,
     RUNNING,
+    SOLVED,
     RunState,
     campaign_states,
+    format_changes,
     has_checkpoint,
+    spec_changes,
 )
 from torchrl_mega.campaign.timelimit import TimeLimit, estimate_seconds, format_hours, plan_runs
 from torchrl_mega.training import ConfigError, compose_config, validate_config
 from torchrl_mega.training.checkpoint import DamagedCheckpointError, MissingCheckpointError, find_checkpoint
+from torchrl_mega.training.cli import check_overrides
 from torchrl_mega.training.guard import acquire_lock, lock_holder
 from torchrl_mega.training.progress import SUMMARY_FILE
 from torchrl_mega.training.setup import CONF_DIR
@@ -115,15 +122,18 @@ def writable_dir(path: Path, what: str, fix: str) -> None:
 
 
 def _check(spec: RunSpec) -> Any:
-    """The run's composed config, checked."""
+    """The run's composed config, checked; a bad override is one line (with the setting meant, where
+    train.py's own check names it)."""
     try:
         cfg = compose_config(*spec.overrides)
+    except Exception as err:  # Hydra's composition errors: a bad override or group option
+        message = check_overrides(list(spec.overrides), CONF_DIR) or str(err).splitlines()[0]
+        raise CampaignError(f"run {spec.name}: {message}") from None
+    try:
         validate_config(cfg)
-        return cfg
     except ConfigError as err:
         raise CampaignError(f"run {spec.name}: {err}") from None
-    except Exception as err:  # Hydra's composition errors: a bad override or group option
-        raise CampaignError(f"run {spec.name}: {str(err).splitlines()[0]}") from None
+    return cfg
 
 
 def _set_aside(run_dir: Path) -> Path:
@@ -346,6 +356,7 @@ def run_campaign(
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     lock: int | None = None
     tried: dict[str, int] = {}
+    told: set[str] = set()  # finished runs whose changed settings the runner has reported
     failed = False
     try:
         # every run still to do is checked before anything is written (a bad override: one line, nothing)
@@ -367,6 +378,8 @@ def run_campaign(
         with ResultsSync(run_dirs, results_dir, sync_every, on_problem=note) as sync:
             while not stop and not timed_out.is_set():
                 states = campaign_states(campaign, runs_dir, results_dir)
+                if _extend(states, runs_dir, total_steps, note, told):  # budgets the campaign file raised
+                    states = campaign_states(campaign, runs_dir, results_dir)
                 todo = [s for s in states if s.state in TODO and tried.get(s.spec.name, 0) < attempts]
                 busy = [s.spec.name for s in states if s.state == RUNNING]
                 threads: dict[str, int] = {}
@@ -399,6 +412,7 @@ def run_campaign(
                 jobs = []
                 for s in todo:
                     overrides, how = _job(s.spec, runs_dir / s.spec.name, note)
+                    _record(s.spec, runs_dir / s.spec.name)
                     if limit is not None:
                         overrides = _with_threads(overrides, threads[s.spec.name])
                     jobs.append(overrides)
@@ -452,6 +466,51 @@ def run_campaign(
     if stop:
         return 128 + stop[0]
     return 1 if failed else 0
+
+
+def _record(spec: RunSpec, run_dir: Path) -> None:
+    """Writes the campaign's overrides of this launch into the run directory (``RUN_FILE``), so that a
+    campaign file edited later can be told apart."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / RUN_FILE).write_text(json.dumps({"overrides": list(spec.overrides)}) + "\n")
+
+
+def _extend(
+    states: list[RunState],
+    runs_dir: Path,
+    total_steps: Callable[[RunSpec], int],
+    note: Callable[[str], None],
+    told: set[str],
+) -> bool:
+    """Finished runs whose campaign file now asks for more env steps (and nothing else) go on: their
+    summary is set aside, so that they resume to the new budget (``train.total_steps`` may change on
+    resume). Any other change is reported once: the run is kept as it is. Returns whether one goes on."""
+    extended = False
+    for s in states:
+        run_dir = runs_dir / s.spec.name
+        if not s.done or not run_dir.is_dir() or not (changes := spec_changes(s.spec, run_dir)):
+            continue
+        done, total = int(s.summary.get("env_steps") or 0), total_steps(s.spec)
+        if set(changes) == {"train.total_steps"} and s.state == FINISHED and total > done:
+            os.replace(run_dir / SUMMARY_FILE, run_dir / f"summary.{done}.json")
+            note(
+                f"extend {s.spec.name} from {done:,} to {total:,} env steps "
+                "(the campaign file raised train.total_steps)"
+            )
+            extended = True
+        elif s.spec.name not in told:
+            told.add(s.spec.name)
+            why = (
+                "it ended by the success rule"
+                if s.state == SOLVED
+                else "only a raised train.total_steps extends a run"
+            )
+            note(
+                f"{s.spec.name} ended with other settings than the campaign file now gives "
+                f"({format_changes(changes)}); kept ({why}): to run it anew, move {run_dir} and its "
+                "results copy away"
+            )
+    return extended
 
 
 def _summary(states: list[RunState], before: set[str], limit: TimeLimit | None, total_steps: Callable) -> str:
