@@ -246,6 +246,16 @@ def _exit_on_disk_error(message: str) -> None:
     os._exit(1)  # not sys.exit: the logs' file objects would fail again at exit, each with a traceback
 
 
+def _resume_in_place(argv: list[str]) -> list[str]:
+    """``resume=DIR`` runs in DIR (its train.log goes on there; its .hydra/ keeps the run's start), not in
+    a new, otherwise empty outputs/<date>/<time>/."""
+    resume = [arg.split("=", 1)[1] for arg in argv if arg.startswith("resume=")]
+    if not resume or any(arg in ("-m", "--multirun") or arg.startswith("hydra.run.dir=") for arg in argv):
+        return argv
+    return [*argv, f"hydra.run.dir={resume[-1]}", "hydra.output_subdir=null"]
+
+
 if __name__ == "__main__":
     exit_on_bad_overrides(CONF_DIR)
+    sys.argv[1:] = _resume_in_place(sys.argv[1:])
     main()

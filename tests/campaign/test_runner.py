@@ -167,6 +167,19 @@ def test_runs_copy_results_skip_finished_runs_and_plot(campaign, tmp_path):
     plot = cli(campaign, "plot", "--out", str(tmp_path / "figures"))
     assert plot.returncode == 0, plot.stderr[-2000:]
     assert sorted(p.name for p in (tmp_path / "figures").iterdir()) == ["hours.png", "success.png"]
+    # train.py resume= of a finished run says so, in the run's directory (no outputs/<date>/<time>/ here)
+    (tmp_path / "cwd").mkdir()
+    finished = tmp_path / "runs.gone" / "mega_s0"
+    resume = subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), f"resume={finished}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=_env(),
+        cwd=tmp_path / "cwd",
+    )
+    assert resume.returncode == 0 and f"{finished} is finished: 600 env steps" in resume.stdout, resume.stderr
+    assert list((tmp_path / "cwd").iterdir()) == []
     (tmp_path / "file").write_text("")
     unwritable = cli(campaign, "plot", "--out", str(tmp_path / "file" / "figures"))
     assert unwritable.returncode == 2 and unwritable.stderr.strip().splitlines()[-1].startswith(

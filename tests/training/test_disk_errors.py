@@ -40,7 +40,7 @@ def test_a_save_that_cannot_fit_keeps_the_fallback(tmp_path, monkeypatch):
     save_step(tmp_path, 1)
     save_step(tmp_path, 2)
     before = _committed(tmp_path)
-    _fake_disk(monkeypatch, tmp_path, free=MiB)  # a checkpoint asks for 16 MiB more than its size
+    _fake_disk(monkeypatch, tmp_path, free=MiB // 2)  # a checkpoint asks for 1 MiB or more beyond it
     with pytest.raises(MissingCheckpointError) as err:
         save_checkpoint(tmp_path, {"step": 3}, replay_at(3))
     message = str(err.value)

@@ -46,7 +46,8 @@ PARTIAL, TRASH = ".partial", ".trash"
 # the old layout, oldest first, each with the number it gets when a save moves it into checkpoints/
 LEGACY = ((f"{CHECKPOINT_DIR}.old", 0), (CHECKPOINT_DIR, 1), (f"{CHECKPOINT_DIR}.tmp", 2))
 LEGACY_MARKER = "COMPLETE"
-# free space asked for beyond the checkpoint's own size: file-system blocks, metadata, the small files
+# free space asked for beyond the checkpoint's own size: file-system blocks, metadata, the small files (at
+# most SPACE_SLACK; for a small checkpoint, 1 MiB and half its size)
 SPACE_MARGIN, SPACE_SLACK = 0.05, 16 * 2**20
 _CHUNK = 1 << 20
 _NUMBERED = re.compile(r"^(\d+)(\..*)?$")
@@ -213,7 +214,7 @@ def _ensure_space(run_dir: Path, nbytes: int) -> None:
 
     A memory-mapped write past a full disk ends the process with SIGBUS, so the check comes before writing.
     """
-    need = int(nbytes * (1 + SPACE_MARGIN)) + SPACE_SLACK
+    need = int(nbytes * (1 + SPACE_MARGIN)) + min(SPACE_SLACK, 2**20 + nbytes // 2)
     free = shutil.disk_usage(run_dir).free
     if free >= need:
         return
