@@ -193,6 +193,9 @@ def test_restart_after_kill_9_of_the_runner_resumes_a_second_runner_is_refused_a
     runner = start(campaign)
     try:
         wait_for(checkpointed(tmp_path / "runs" / "mega_s0"))
+        # the worker processes the jobs run in (each job holds its run's lock)
+        jobs = [lock_holder(tmp_path / "runs" / name) for name in ("mega_s0", "her_s0")]
+        assert all(jobs) and runner.pid not in jobs
         wait_for(
             lambda: (tmp_path / "results" / "her_s0" / "logs" / "scalars").is_dir()
         )  # copied at checkpoints
@@ -201,11 +204,9 @@ def test_restart_after_kill_9_of_the_runner_resumes_a_second_runner_is_refused_a
         assert second.returncode == 2
         assert f"campaign tiny is already being run (runner pid {runner.pid}" in second.stderr
         assert second.stderr.strip().splitlines()[-1].startswith("error: campaign tiny is already being run")
-        jobs = [lock_holder(tmp_path / "runs" / name) for name in ("mega_s0", "her_s0")]
-        assert all(jobs) and runner.pid not in jobs
         os.kill(runner.pid, signal.SIGKILL)  # the runner alone
         runner.wait()
-        # its workers end with it: the jobs checkpoint (as on SIGTERM) and the worker processes exit
+        # its workers end with it: a job still training checkpoints (as on SIGTERM), every worker exits
         wait_for(lambda: not any(alive(pid) for pid in jobs), timeout=180)
         assert set(states(campaign).values()) <= {"resumable", "finished"}
     finally:
@@ -314,6 +315,11 @@ def test_cli_order_commands_and_override_errors_are_one_line(tmp_path, campaign,
     assert capsys.readouterr().err.startswith(
         f"error: the results folder {tmp_path / 'file'} is a file, not a folder"
     )
+    runs = ["--runs-dir", str(tmp_path / "file"), "--results-dir", str(tmp_path / "r")]
+    assert main([str(campaign), *runs]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: the runs directory {tmp_path / 'file'} is a file, not a folder"), err
+    assert not (tmp_path / "r").exists()
 
 
 def test_the_pointmaze_campaign_lists_every_run_in_priority_order():

@@ -8,7 +8,9 @@ initial_job_idx)``, what ``train.py -m`` does after its sweeper has expanded the
 checkpoint, else a fresh start there. What the runner adds to Hydra is only that choice, a lock that refuses
 a second runner on the same campaign (each run directory has its own, ``RunGuard``'s), the results copy
 (:mod:`.results`) and another pass after the launch: runs whose jobs were killed are launched again (at most
-``attempts`` times per runner), runs another process still holds are waited for.
+``attempts`` times per runner), runs another process still holds are waited for. With a time limit
+(``--hours``, :mod:`.timelimit`) each launch holds at most one job per core, and the runner plans again
+whenever a job ends.
 """
 
 from __future__ import annotations
@@ -106,9 +108,10 @@ _RUNS_FIX = "make it writable, free some space or choose another with --runs-dir
 _RESULTS_FIX = "make it writable, free some space or choose another with --results-dir"
 
 
-def writable_dir(path: Path, what: str, fix: str) -> None:
+def writable_dir(path: Path, what: str, fix: str) -> list[Path]:
     """Raises a one-line :class:`CampaignError` unless ``path`` is (or can be made) a folder that takes a
-    few KiB (a full disk refuses them)."""
+    few KiB (a full disk refuses them); returns the folders it created."""
+    created = [p for p in (path, *path.parents) if not p.exists()]
     try:
         if path.exists() and not path.is_dir():
             raise CampaignError(f"the {what} {path} is a file, not a folder: {fix}")
@@ -118,7 +121,15 @@ def writable_dir(path: Path, what: str, fix: str) -> None:
             fh.flush()
             os.fsync(fh.fileno())
     except OSError as err:
+        _remove_empty(created)
         raise CampaignError(f"cannot write to the {what} {path} ({err.strerror or err}): {fix}") from None
+    return created
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    for folder in folders:  # (deepest first)
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def _check(spec: RunSpec) -> Any:
@@ -366,8 +377,12 @@ def run_campaign(
         if stop:
             say(f"stopped (signal {stop[0]}) before the runner started: nothing was written")
             return 128 + stop[0]
-        writable_dir(results_dir, "results folder", _RESULTS_FIX)
-        writable_dir(runs_dir, "runs directory", _RUNS_FIX)
+        created = writable_dir(results_dir, "results folder", _RESULTS_FIX)
+        try:
+            writable_dir(runs_dir, "runs directory", _RUNS_FIX)
+        except CampaignError:
+            _remove_empty(created)  # (nothing is left written)
+            raise
         lock = _lock(campaign, runs_dir)
         # (under the campaign's lock: an earlier runner's stop)
         (runs_dir / STOP_FILE).unlink(missing_ok=True)
