@@ -347,7 +347,12 @@ def run_campaign(
             ended = [n for n in batch if n not in held and (n in seen or _ended_since(runs_dir / n, since))]
             running = [n for n in batch if n in held]
             if running and (ended or len(running) > 1):
-                waiting = {s.spec.name for s in states if s.state in TODO and s.spec.name not in batch}
+                # (runs checked at the pass: composing here would race the launch's Hydra instance)
+                waiting = {
+                    s.spec.name
+                    for s in states
+                    if s.state in TODO and s.spec.name not in batch and s.spec.name in configs
+                }
                 todo = estimates(states, set(running) | waiting)
                 late = [n for n, seconds in todo if n in running and not limit.fits(seconds)]
                 if ended or late:
