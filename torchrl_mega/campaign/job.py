@@ -171,13 +171,9 @@ def run_train(cfg: DictConfig) -> JobExit:
     code: int | str | None = 0
     message = ""
     in_main = threading.current_thread() is threading.main_thread()
-    previous = (
-        {s: signal.signal(s, _stop_before_training) for s in (signal.SIGINT, signal.SIGTERM)}
-        if (
-            in_main and os.environ.get(RUNNER_ENV) != str(os.getpid())  # (the runner's own handlers stay)
-        )
-        else {}
-    )
+    previous = {}
+    if in_main and os.environ.get(RUNNER_ENV) != str(os.getpid()):  # (the runner's own handlers stay)
+        previous = {s: signal.signal(s, _stop_before_training) for s in (signal.SIGINT, signal.SIGTERM)}
     _job_running.set()
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -200,10 +196,8 @@ def run_train(cfg: DictConfig) -> JobExit:
             finally:
                 gc.collect()  # the run's files closed here: what they fail to flush goes to job.log
         code = code if isinstance(code, int) else (0 if code is None else 1)
-        if code == 0 and not (run_dir / SUMMARY_FILE).is_file():
-            _summary_from_checkpoint(
-                run_dir
-            )  # resume= of a run killed between its last checkpoint and summary
+        if code == 0 and not (run_dir / SUMMARY_FILE).is_file():  # resume= of a run killed between its
+            _summary_from_checkpoint(run_dir)  # last checkpoint and its summary
     except _StoppedBeforeTraining as stopped:
         code = 128 + stopped.signum
     except OSError as err:  # the run directory cannot be written (a full or read-only disk)
