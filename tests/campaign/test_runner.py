@@ -194,7 +194,9 @@ def test_restart_after_kill_9_of_the_runner_resumes_a_second_runner_is_refused_a
     try:
         wait_for(checkpointed(tmp_path / "runs" / "mega_s0"))
         # the worker processes the jobs run in (each job holds its run's lock)
-        jobs = [lock_holder(tmp_path / "runs" / name) for name in ("mega_s0", "her_s0")]
+        holders = lambda: [lock_holder(tmp_path / "runs" / name) for name in ("mega_s0", "her_s0")]  # noqa: E731
+        wait_for(lambda: all(holders()))
+        jobs = holders()
         assert all(jobs) and runner.pid not in jobs
         wait_for(
             lambda: (tmp_path / "results" / "her_s0" / "logs" / "scalars").is_dir()
