@@ -13,8 +13,11 @@ Bad input (a path without runs, an unknown metric or config key) ends with one `
 stderr and exit status 2.
 
 Example:
-    >>> main(["curves", "multirun/2026-01-01/12-00-00", "--out", "curves.png"])  # doctest: +SKIP
-    0
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> out = Path(tempfile.mkdtemp()) / "curves.png"
+    >>> main(["curves", str(sweep), "--out", str(out)]), out.is_file()  # doctest: +ELLIPSIS
+    (...0, True)
 """
 
 from __future__ import annotations

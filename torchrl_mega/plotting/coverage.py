@@ -8,9 +8,10 @@ transition in that order is, to within one episode per parallel env, env step ``
 running when the checkpoint was written is not in it). Eval episodes are never stored.
 
 Example:
+    >>> import tempfile
     >>> from torchrl_mega.plotting.coverage import cells_reached_curve, plot_coverage
-    >>> steps, cells = cells_reached_curve("/tmp/runs/pm_mega_test", every=1000)  # doctest: +SKIP
-    >>> plot_coverage("/tmp/runs/pm_mega_test", [2000, 4000, 6000]).savefig("cov.png")  # doctest: +SKIP
+    >>> steps, cells = cells_reached_curve(run_dir, every=100)
+    >>> plot_coverage(run_dir, [100, 200, 300]).savefig(Path(tempfile.mkdtemp()) / "coverage.png")
 """
 
 from __future__ import annotations
@@ -96,9 +97,9 @@ def load_replay_goals(run_dir: str | Path) -> ReplayGoals:
             oldest episodes (``train.buffer_size`` below the run's length: the early steps are gone).
 
     Example:
-        >>> goals = load_replay_goals("/tmp/runs/pm_test")  # doctest: +SKIP
-        >>> len(goals), goals.achieved.shape  # doctest: +SKIP
-        (8000, (8000, 2))
+        >>> goals = load_replay_goals(run_dir)  # a run of 300 env steps
+        >>> len(goals), goals.achieved.shape
+        (300, (300, 2))
     """
     from tensordict import TensorDict
 
@@ -137,8 +138,8 @@ def achieved_goals(run_dir: str | Path) -> np.ndarray:
     """``[N, 2]`` achieved goals of a PointMaze run's replay buffer, in env-step order.
 
     Example:
-        >>> achieved_goals("/tmp/runs/pm_test").shape  # doctest: +SKIP
-        (8000, 2)
+        >>> achieved_goals(run_dir).shape
+        (300, 2)
     """
     return load_replay_goals(run_dir).achieved
 
@@ -173,9 +174,9 @@ def cells_reached_curve(run_dir: str | Path, every: int) -> tuple[np.ndarray, np
         stored transitions, which is the last step.
 
     Example:
-        >>> steps, cells = cells_reached_curve("/tmp/runs/pm_test", 2000)  # doctest: +SKIP
-        >>> steps.tolist()  # doctest: +SKIP
-        [2000, 4000, 6000, 8000]
+        >>> steps, cells = cells_reached_curve(run_dir, 120)  # 300 stored transitions
+        >>> steps.tolist()
+        [120, 240, 300]
     """
     if every <= 0:
         raise ValueError(f"every must be positive, not {every}")
@@ -234,8 +235,11 @@ def plot_coverage(
         PlotInputError: see :func:`load_replay_goals`, or a step beyond the stored transitions.
 
     Example:
-        >>> fig = plot_coverage("/tmp/runs/pm_test", [2000, 8000], trajectories=10)  # doctest: +SKIP
-        >>> fig.savefig("coverage.png")  # doctest: +SKIP
+        >>> import tempfile
+        >>> fig = plot_coverage(run_dir, [100, 300], trajectories=2)
+        >>> [ax.get_title() for ax in fig.axes]
+        ['100 env steps\\n8 / 100 cells', '300 env steps\\n18 / 100 cells']
+        >>> fig.savefig(Path(tempfile.mkdtemp()) / "coverage.png")
     """
     run_dir = Path(run_dir).expanduser()
     goals = load_replay_goals(run_dir)

@@ -10,10 +10,11 @@ Only matplotlib's object-oriented API is used (no pyplot state), so figures can 
 threads and without a display.
 
 Example:
-    >>> from torchrl_mega.plotting.curves import compute_curves, group_runs, load_runs, plot_curves
-    >>> runs = load_runs(["multirun/2026-01-01/12-00-00"])  # doctest: +SKIP
-    >>> curves, skipped = compute_curves(runs, ["selector.name"])  # doctest: +SKIP
-    >>> plot_curves(curves).savefig("curves.png")  # doctest: +SKIP
+    >>> import tempfile
+    >>> from torchrl_mega.plotting.curves import compute_curves, load_runs, plot_curves
+    >>> runs = load_runs([sweep])
+    >>> curves, skipped = compute_curves(runs, ["selector.name"])
+    >>> plot_curves(curves).savefig(Path(tempfile.mkdtemp()) / "curves.png")
 """
 
 from __future__ import annotations

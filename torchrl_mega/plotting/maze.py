@@ -4,10 +4,12 @@ Only the object-oriented matplotlib API is used (a bare :class:`matplotlib.figur
 given), so it works under the Agg backend, in threads and without a display; nothing calls ``plt.show``.
 
 Example:
+    >>> import tempfile
+    >>> from pathlib import Path
     >>> import numpy as np
     >>> from torchrl_mega.plotting.maze import plot_pointmaze
     >>> ax = plot_pointmaze(points=np.random.default_rng(0).uniform(-0.5, 9.5, (100, 2)), title="coverage")
-    >>> ax.figure.savefig("/tmp/pointmaze_example.png")
+    >>> ax.figure.savefig(Path(tempfile.mkdtemp()) / "pointmaze_example.png")
 """
 
 from __future__ import annotations

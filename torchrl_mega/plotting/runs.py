@@ -6,9 +6,15 @@ puts one run directory per job under its sweep directory. This module finds run 
 paths, loads their configs and scalars, groups them by dotted config keys (``selector.name``) and writes
 their values as tables.
 
+In the examples of :mod:`torchrl_mega.plotting`, ``sweep`` is a multirun's sweep directory (a path such as
+``multirun/2026-01-01/12-00-00``) of 2 selectors (``env``, ``mega``) x 2 seeds, and ``run_dir`` its job 2, a
+PointMaze run whose checkpoint holds its replay buffer (the test suite makes small ones to run them).
+
 Example:
     >>> from torchrl_mega.plotting.runs import group_runs, load_runs
-    >>> groups = group_runs(load_runs(["multirun/2026-01-01/12-00-00"]), ["selector.name"])  # doctest: +SKIP
+    >>> groups = group_runs(load_runs([sweep]), ["selector.name"])
+    >>> [(key, len(runs)) for key, runs in groups.items()]
+    [(('env',), 2), (('mega',), 2)]
 """
 
 from __future__ import annotations
@@ -124,8 +130,10 @@ def find_runs(paths: str | Path | Iterable[str | Path]) -> list[Path]:
         PlotInputError: a path does not exist, is not a directory or has no run under it.
 
     Example:
-        >>> find_runs("/tmp/runs/pm_test")  # doctest: +SKIP
-        [PosixPath('/tmp/runs/pm_test')]
+        >>> [p.name for p in find_runs(sweep)]  # a sweep's jobs, in numeric order
+        ['0', '1', '2', '3']
+        >>> find_runs(run_dir) == [run_dir]
+        True
     """
     if isinstance(paths, str | Path):
         paths = [paths]
@@ -190,9 +198,9 @@ def load_run(path: str | Path) -> Run:
         The run (``scalars`` is empty for a run that has logged nothing yet).
 
     Example:
-        >>> run = load_run("/tmp/runs/pm_test")  # doctest: +SKIP
-        >>> run.get("selector.name"), run.scalars["test_success"].steps[:2]  # doctest: +SKIP
-        ('env', array([ 5000, 10000]))
+        >>> run = load_run(run_dir)
+        >>> run.get("selector.name"), run.scalars["test_success"].steps[:2]
+        ('mega', array([ 5000, 10000]))
     """
     path = Path(path)
     try:
@@ -212,7 +220,9 @@ def load_runs(paths: str | Path | Iterable[str | Path]) -> list[Run]:
     """:func:`load_run` for every run :func:`find_runs` finds under ``paths``.
 
     Example:
-        >>> runs = load_runs(["sweep_a", "sweep_b"])  # doctest: +SKIP
+        >>> runs = load_runs([sweep / "0", sweep / "1"])
+        >>> len(runs), runs[1].get("seed")
+        (2, 1)
     """
     return [load_run(p) for p in find_runs(paths)]
 
@@ -293,8 +303,8 @@ def group_runs(runs: Sequence[Run], keys: Sequence[str]) -> dict[tuple[Any, ...]
         PlotInputError: no run has one of the keys.
 
     Example:
-        >>> groups = group_runs(load_runs("sweep"), ["selector.name"])  # doctest: +SKIP
-        >>> {k: len(v) for k, v in groups.items()}  # doctest: +SKIP
+        >>> groups = group_runs(load_runs(sweep), ["selector.name"])
+        >>> {k: len(v) for k, v in groups.items()}
         {('env',): 2, ('mega',): 2}
     """
     if not keys:  # label each run by its path below the runs' common folder (the job number in a sweep)
@@ -332,9 +342,9 @@ def tidy_table(
         metrics: metrics to include (all when None).
 
     Example:
-        >>> rows = tidy_table(load_runs("sweep"), ["seed"], ["test_success"])  # doctest: +SKIP
-        >>> rows[0]  # doctest: +SKIP
-        {'run': 'sweep/0', 'seed': 0, 'metric': 'test_success', 'env_step': 100, ...}
+        >>> rows = tidy_table(load_runs(sweep), ["seed"], ["test_success"])
+        >>> len(rows), {k: v for k, v in rows[0].items() if k != "run"}
+        (8, {'seed': 0, 'metric': 'test_success', 'env_step': 5000, 'value': 0.1})
     """
     rows = []
     for run in runs:

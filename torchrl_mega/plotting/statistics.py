@@ -7,7 +7,9 @@ Plappert et al., 2018). NumPy only, NaN-aware, and warning-free under ``np.errst
 
 Example:
     >>> from torchrl_mega.plotting.runs import load_runs
-    >>> curves, skipped = compute_curves(load_runs("sweep"), ["selector.name"])  # doctest: +SKIP
+    >>> curves, skipped = compute_curves(load_runs(sweep), ["selector.name"])
+    >>> [(c.label, c.n.tolist()) for c in curves["test_success"]]  # two seeds per selector at each step
+    [('env', [2, 2]), ('mega', [2, 2])]
 """
 
 from __future__ import annotations
@@ -178,8 +180,10 @@ def aggregate(
         The curve, or None when no run logged the metric (or the runs share no step).
 
     Example:
-        >>> curve = aggregate(load_runs("sweep"), "test_success")  # doctest: +SKIP
-        >>> curve.steps, curve.mean, curve.std  # doctest: +SKIP
+        >>> from torchrl_mega.plotting.runs import load_runs
+        >>> curve = aggregate(load_runs([sweep / "0", sweep / "1"]), "test_success")
+        >>> curve.steps.tolist(), curve.mean.round(3).tolist(), curve.std.round(3).tolist()
+        ([5000, 10000], [0.15, 0.3], [0.05, 0.1])
     """
     have = [run for run in runs if len(run.scalars.get(metric, ())) > 0]
     if not have:
@@ -229,9 +233,10 @@ def compute_curves(
         PlotInputError: unknown config key, a metric no run logged (``strict``) or no metric left at all.
 
     Example:
-        >>> curves, skipped = compute_curves(load_runs("sweep"), ["selector.name"])  # doctest: +SKIP
-        >>> skipped  # doctest: +SKIP
-        ['omega_alpha']
+        >>> from torchrl_mega.plotting.runs import load_runs
+        >>> curves, skipped = compute_curves(load_runs(sweep), ["selector.name"])
+        >>> sorted(curves), skipped  # the default metrics these runs did not log are skipped
+        (['ag_entropy', 'test_success'], ['intrinsic_success', 'omega_alpha'])
     """
     if not runs:
         raise PlotInputError("no runs to plot")

@@ -21,8 +21,8 @@ class OptimizationSchedule:
 
     Example:
         >>> s = OptimizationSchedule(optimize_every=4, min_buffer=10)
-        >>> [s.calls_for(3) for _ in range(4)], s.calls
-        ([0, 1, 0, 1], 2)
+        >>> [s.calls_for(3) for _ in range(4)], s.calls  # 12 env steps: 3 calls, the remainder carries over
+        ([0, 1, 1, 1], 3)
         >>> s.updates(buffer_size=5), s.updates(buffer_size=10)  # calls before min_buffer: no update
         (False, True)
     """
