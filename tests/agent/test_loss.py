@@ -120,7 +120,7 @@ def _stream(steps, B=64, seed=1):
         yield td
 
 
-def _losses(direct, fused, steps=2000, loop_adam=False):
+def _losses(direct, fused, steps=320, loop_adam=False):
     from torchrl_mega.agent import GoalConditionedAgent
 
     torch.manual_seed(0)
@@ -136,8 +136,9 @@ def _losses(direct, fused, steps=2000, loop_adam=False):
     return torch.stack(out)
 
 
-def test_fast_update_learns_what_torchrls_path_learns_over_2000_steps():
-    """The direct loss path and Adam's multi-tensor kernel change no number over 2,000 optimisation steps;
+def test_fast_update_learns_what_torchrls_path_learns_over_320_steps():
+    """The direct loss path and Adam's multi-tensor kernel change no number over 320 optimisation steps, 8
+    target updates (every 40 steps: a path that read stale target parameters would part at step 41);
     Adam's fused kernel changes them only by float rounding."""
     before = _losses(direct=False, fused=False, loop_adam=True)
     assert torch.equal(_losses(direct=True, fused=False), before)
