@@ -5,14 +5,13 @@ kill -9 of itself or of a job, restarts a lost run from scratch, and refuses a s
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import yaml
 
+from tests.forked import Forked, run_script
 from tests.training.test_train import TINY as TRAIN_TINY
 from torchrl_mega.campaign import CampaignError, campaign_states, load_campaign
 from torchrl_mega.plotting.runs import read_scalars
@@ -58,23 +57,26 @@ def campaign(tmp_path):
 def _args(campaign, *more):
     tmp = campaign.parent
     dirs = ["--runs-dir", str(tmp / "runs"), "--results-dir", str(tmp / "results")]
-    return [sys.executable, "-m", "torchrl_mega.campaign", str(campaign), *more, *dirs]
+    return [str(campaign), *more, *dirs]
 
 
 def _env():
     return {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 
 
+# The runner is forked from this process (tests/forked.py: its imports done, no interpreter start-up); its
+# joblib jobs are new interpreters, as in a real campaign.
 def cli(campaign, *more, timeout=480):
-    proc = subprocess.run(_args(campaign, *more), capture_output=True, text=True, timeout=timeout, env=_env())
-    return proc
+    return run_script(
+        "-m torchrl_mega.campaign", _args(campaign, *more), cwd=ROOT, env=_env(), timeout=timeout
+    )
 
 
 def start(campaign, *more):
-    return subprocess.Popen(
+    return Forked(
+        "-m torchrl_mega.campaign",
         _args(campaign, "--jobs", "2", "--sync-every", "1", "--poll", "2", *more),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        cwd=ROOT,
         env=_env(),
         start_new_session=True,  # its own process group: killing the group is a reboot's kill
     )

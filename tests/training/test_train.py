@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.forked import run_script
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = [
     "env=fetch_reach",
@@ -38,15 +40,9 @@ SHORT_EPISODES = [
 
 
 def run(args, cwd, timeout=240, check=True, env=None):
+    """``python train.py *args`` in ``cwd``, forked from this process (its imports done: no start-up)."""
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": "0", **(env or {})}
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=env,
-    )
+    proc = run_script(ROOT / "train.py", args, cwd=cwd, timeout=timeout, env=env)
     if check and proc.returncode != 0:
         raise AssertionError(proc.stdout[-3000:] + proc.stderr[-3000:])
     return proc
