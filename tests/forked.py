@@ -65,6 +65,7 @@ def _child(
 
     GlobalHydra.instance().clear()  # a test's compose() in this process must not leak into the run
     sys.argv = [str(script) if script is not None else module, *args]
+    sys.path.insert(0, str(script.parent) if script is not None else os.getcwd())  # as `python` puts it
     try:
         if script is not None:
             runpy.run_path(str(script), run_name="__main__")

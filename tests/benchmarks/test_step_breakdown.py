@@ -1,11 +1,12 @@
 """benchmarks/step_breakdown.py: train.py's phases measured from its own logs."""
 
 import importlib.util
-import subprocess
-import sys
+import os
 from pathlib import Path
 
 import pytest
+
+from tests.forked import run_script
 
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "step_breakdown.py"
 
@@ -35,6 +36,6 @@ def test_gpu_check_script_runs_on_cpu_with_a_tiny_agent():
     tiny += ["train.eval_envs=2", "train.eval_episodes=2", "density.fit_samples=200", "torch_threads=1"]
     args = ["--device", "cpu", "--steps-pointmaze", "300", "--steps-stack2", "300", "--warmup", "100"]
     args += ["--interval", "100", "--", *tiny]
-    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=300)
+    proc = run_script(script, args, cwd=os.getcwd(), env=os.environ, timeout=300)  # (forked: tests/forked.py)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "| PointMaze, MEGA | FetchStack2, OMEGA |" in proc.stdout

@@ -3,13 +3,13 @@
 import os
 import statistics
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from matplotlib.collections import PolyCollection
 
+from tests.forked import run_script
 from torchrl_mega.plotting.__main__ import main, parse_steps
 from torchrl_mega.plotting.curves import (
     DEFAULT_METRICS,
@@ -58,11 +58,10 @@ def build_multirun(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The sweep directory of the tiny multirun, made once per session (shared with test_coverage)."""
     if "sweep" not in _BUILT:
         base = tmp_path_factory.mktemp("plotting_multirun")
-        proc = subprocess.run(
-            [sys.executable, str(ROOT / "train.py"), *SWEEP, f"hydra.sweep.dir={base / 'sweep'}"],
+        proc = run_script(
+            ROOT / "train.py",
+            [*SWEEP, f"hydra.sweep.dir={base / 'sweep'}"],
             cwd=base,
-            capture_output=True,
-            text=True,
             timeout=300,
             env={**ENV, "HYDRA_FULL_ERROR": "0"},
         )
@@ -77,14 +76,7 @@ def multirun(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "torchrl_mega.plotting", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=ENV,
-    )
+    return run_script("-m torchrl_mega.plotting", args, cwd=cwd, timeout=120, env=ENV)
 
 
 def error_lines(stderr: str) -> list[str]:

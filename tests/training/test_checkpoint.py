@@ -3,8 +3,6 @@ cost the last good checkpoint (issue 13)."""
 
 import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -13,6 +11,7 @@ from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
+from tests.forked import run_script
 from torchrl_mega.replay import RFAABWriter
 from torchrl_mega.training import (
     EpisodeStats,
@@ -187,11 +186,10 @@ def test_resume_from_a_damaged_state_is_one_line(tmp_path, damage):
         state.write_bytes(state.read_bytes()[:100])
     else:
         state.unlink()
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), f"resume={run_dir}", "torch_threads=1"],
+    proc = run_script(
+        ROOT / "train.py",
+        [f"resume={run_dir}", "torch_threads=1"],
         cwd=tmp_path,
-        capture_output=True,
-        text=True,
         timeout=240,
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
     )

@@ -2,15 +2,13 @@
 
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import torch
 
-from tests.forked import run_script
+from tests.forked import Forked, run_script
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = [
@@ -92,13 +90,7 @@ def test_kill_and_resume_loses_nothing(tmp_path):
     run_dir = tmp_path / "run"
     args = [*TINY, "train.total_steps=100000", "train.checkpoint_every=200", f"hydra.run.dir={run_dir}"]
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    proc = subprocess.Popen(
-        [sys.executable, str(ROOT / "train.py"), *args],
-        cwd=tmp_path,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    proc = Forked(ROOT / "train.py", args, cwd=tmp_path, env=env)
     state_file = run_dir / "checkpoint" / "state.pt"
     deadline = time.time() + 200
     try:
