@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.forked import Forked
 from tests.training.test_train import ROOT, run
 from torchrl_mega.training import RunGuard
 
@@ -44,36 +45,25 @@ def stopped(tmp_path_factory):
     """A long run that got SIGTERM once it had logged past env step 300: ``(run dir, rc, stdout, stderr)``."""
     tmp = tmp_path_factory.mktemp("stopped")
     run_dir = tmp / "run"
-    out, err = tmp / "stdout", tmp / "stderr"
-    with open(out, "w") as stdout, open(err, "w") as stderr:
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                str(ROOT / "train.py"),
-                *ARGS,
-                "train.total_steps=1000000",
-                f"hydra.run.dir={run_dir}",
-            ],
-            cwd=tmp,
-            env={**os.environ, "PYTHONWARNINGS": "ignore"},
-            stdout=stdout,
-            stderr=stderr,
-        )
-        log = run_dir / "logs" / "scalars" / "buffer_size.csv"
-        deadline = time.time() + 200
-        try:
-            while not (log.exists() and any(s >= 300 for s in _steps(log))):
-                if time.time() > deadline or proc.poll() is not None:
-                    pytest.fail(
-                        "the run logged nothing past env step 300 in time: " + err.read_text()[-2000:]
-                    )
-                time.sleep(0.5)
-            proc.send_signal(signal.SIGTERM)
-            rc = proc.wait(timeout=120)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-    return run_dir, rc, out.read_text(), err.read_text()
+    args = [*ARGS, "train.total_steps=1000000", f"hydra.run.dir={run_dir}"]
+    # forked from this process (tests/forked.py: no interpreter start-up), its output kept
+    proc = Forked(
+        ROOT / "train.py", args, cwd=tmp, env={**os.environ, "PYTHONWARNINGS": "ignore"}, capture=True
+    )
+    log = run_dir / "logs" / "scalars" / "buffer_size.csv"
+    deadline = time.time() + 200
+    try:
+        while not (log.exists() and any(s >= 300 for s in _steps(log))):
+            if time.time() > deadline or proc.poll() is not None:
+                pytest.fail("the run logged nothing past env step 300 in time: " + proc.output()[1][-2000:])
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return run_dir, rc, *proc.output()
 
 
 @pytest.fixture(scope="module")
