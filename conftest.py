@@ -1,6 +1,7 @@
 """Settings for the whole suite: the tests under tests/ and the docstring examples of torchrl_mega."""
 
 import os
+from pathlib import Path
 
 import pytest
 import torch
@@ -8,6 +9,15 @@ import torch
 os.environ.setdefault("MUJOCO_GL", "egl")
 # one thread per process: pytest-xdist runs one worker per core, and more threads would only contend
 torch.set_num_threads(1)
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
+    """``-n auto`` (pyproject.toml) starts no worker for a single test file: a worker's start-up (importing
+    torch) takes longer than most files. Otherwise pytest-xdist's own count (one per core)."""
+    paths = [a.split("::")[0] for a in config.args]
+    if len(paths) == 1 and Path(paths[0]).is_file():
+        return 0
+    return None
 
 
 @pytest.fixture(autouse=True)
