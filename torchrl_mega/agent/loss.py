@@ -216,10 +216,10 @@ class GoalDDPGLoss(_GoalLossMixin, DDPGLoss):
             the batch's tensors, with the target and detached parameters put in place by :class:`ParamSlots`,
             rather than through TorchRL's generic path (tensordict copies, ``to_module`` swaps, the value
             estimator's ``step_mdp``). The same numbers (``tests/agent/test_loss.py`` checks them bit for bit
-            over 2,000 optimisation steps) at a fraction of the overhead (docs/RESULTS.md, "Speed"). Used when
-            both networks are plain single-output ``TensorDictModule`` s and the estimator is the clipped
-            TD(0) one; otherwise, or with ``direct=False``, TorchRL's :meth:`loss_value` / :meth:`loss_actor`
-            run. Defaults to ``True``.
+            over 320 optimisation steps, 8 target updates) at a fraction of the overhead (docs/RESULTS.md,
+            "Speed"). Used when both networks are plain single-output ``TensorDictModule`` s and the
+            estimator is the clipped TD(0) one; otherwise, or with ``direct=False``, TorchRL's
+            :meth:`loss_value` / :meth:`loss_actor` run. Defaults to ``True``.
 
     Example:
         >>> import torch
