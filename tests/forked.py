@@ -7,7 +7,9 @@ a process that has imported them starts at once and is otherwise the command: it
 handlers, exit status, cwd, environment), ``sys.argv``, ``__name__ == "__main__"``, its output on file
 descriptors 1 and 2, and an uncaught exception printed as a traceback with exit status 1. What it does not
 see is what happens at a fresh interpreter's start (import-time warnings and prints, ``PYTHONWARNINGS``
-other than ``ignore`` or unset): a test of those runs a real subprocess.
+other than ``ignore`` or unset): a test of those runs a real subprocess. The script is imported once in
+the test process first (its imports, for every later child): its work must be under
+``if __name__ == "__main__":``, as train.py's, the benchmarks' and the packages' ``__main__`` modules' is.
 """
 
 from __future__ import annotations
@@ -77,6 +79,13 @@ def _child(
         if stop.code is None or isinstance(stop.code, int):
             return stop.code or 0
         print(stop.code, file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:  # as python ends on one: the traceback, then killed by SIGINT
+        traceback.print_exc()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGINT)
         return 1
     except BaseException:
         traceback.print_exc()
