@@ -26,7 +26,6 @@ import traceback
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import IO
 
 _IMPORTED: set[Path | str] = set()
 
@@ -97,8 +96,7 @@ def _child(
 
 class Forked:
     """A started command, as much of ``subprocess.Popen`` as the tests use: ``pid``, ``poll``, ``wait``,
-    ``returncode``, ``send_signal``. Its output goes to ``output`` (an open file, both streams), to
-    ``stdout`` / ``stderr`` (temporary files, ``capture=True``, read by :meth:`output`) or nowhere."""
+    ``returncode``, ``send_signal``; its output goes to ``stdout`` / ``stderr`` (open files) or nowhere."""
 
     def __init__(
         self,
@@ -108,7 +106,6 @@ class Forked:
         cwd: str | Path,
         env: Mapping[str, str],
         capture: bool = False,
-        output: IO | None = None,
         start_new_session: bool = False,
     ) -> None:
         """``target``: a script's path, or ``"-m module"``."""
@@ -120,16 +117,16 @@ class Forked:
         self.returncode: int | None = None
         self.stdout = tempfile.TemporaryFile() if capture else open(os.devnull, "wb")  # noqa: SIM115
         self.stderr = tempfile.TemporaryFile() if capture else open(os.devnull, "wb")  # noqa: SIM115
-        out, err = (
-            (output.fileno(),) * 2 if output is not None else (self.stdout.fileno(), self.stderr.fileno())
-        )
         sys.stdout.flush()
         sys.stderr.flush()
         self.pid = os.fork()
         if self.pid == 0:  # the child: never returns into pytest
             code = 1
             try:
-                code = _child(script, module, args, Path(cwd), env, out, err, start_new_session)
+                code = _child(
+                    script, module, args, Path(cwd), env, self.stdout.fileno(), self.stderr.fileno(),
+                    start_new_session,
+                )  # fmt: skip
             finally:
                 os._exit(code)
         if not capture:  # (the child has its own copies)

@@ -3,11 +3,8 @@ strace is installed, at a rename system call), resumed each time, checked agains
 
 import importlib.util
 import shutil
-import subprocess
 import sys
 from pathlib import Path
-
-from tests.forked import Forked
 
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "fault_injection.py"
 
@@ -20,23 +17,8 @@ def _module():
     return module
 
 
-class _ForkingSubprocess:
-    """``subprocess`` as the script sees it here: a train.py it starts without strace is forked from this
-    process (tests/forked.py: no interpreter start-up), a traced one is a new process as in the script."""
-
-    def __getattr__(self, name):
-        return getattr(subprocess, name)
-
-    @staticmethod
-    def Popen(command, *, cwd, env, stdout, stderr):  # noqa: N802 - subprocess's name
-        if command[0] != sys.executable or stdout is not stderr:
-            return subprocess.Popen(command, cwd=cwd, env=env, stdout=stdout, stderr=stderr)
-        return Forked(command[1], command[2:], cwd=cwd, env=env, output=stdout)
-
-
-def test_kills_resume_and_check_out_against_the_reference(tmp_path, monkeypatch):
+def test_kills_resume_and_check_out_against_the_reference(tmp_path):
     module = _module()
-    monkeypatch.setattr(module, "subprocess", _ForkingSubprocess())
     modes = ("checkpoint", "random", "rename") if shutil.which("strace") else ("checkpoint", "random")
     kills = len(modes)
     trials = module.run_faults(kills, 400, seed=0, modes=modes, workdir=tmp_path, timeout=300)
