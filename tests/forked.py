@@ -96,7 +96,8 @@ def _child(
 
 class Forked:
     """A started command, as much of ``subprocess.Popen`` as the tests use: ``pid``, ``poll``, ``wait``,
-    ``returncode``, ``send_signal``; its output goes to ``stdout`` / ``stderr`` (open files) or nowhere."""
+    ``returncode``, ``send_signal``; its output goes to temporary files (``capture=True``, read by
+    :meth:`output`) or nowhere."""
 
     def __init__(
         self,
