@@ -47,8 +47,8 @@ def test_a_forked_script_takes_signals_and_times_out(tmp_path):
     env = {**os.environ, "WHERE": str(tmp_path)}
     real = subprocess.Popen([sys.executable, str(script), "wait"], cwd=tmp_path, env=env)
     proc = Forked(script, ["wait"], cwd=tmp_path, env=env, start_new_session=True)
+    time.sleep(1.0)  # (the real one past its start-up, the forked one in its own session)
     assert proc.poll() is None and os.getpgid(proc.pid) == proc.pid
-    time.sleep(1.0)  # (the real one past its start-up)
     for p in (real, proc):
         p.send_signal(signal.SIGINT)
     assert proc.wait(timeout=30) == real.wait(timeout=30) == -signal.SIGINT  # KeyboardInterrupt, as python
