@@ -5,6 +5,8 @@ kill -9 of itself or of a job, restarts a lost run from scratch, and refuses a s
 import json
 import os
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
