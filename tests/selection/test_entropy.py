@@ -101,3 +101,11 @@ def test_expected_entropy_gain_and_entropy_helpers():
     expected = 0.5 * (0.25 * math.log(0.25) - 0.35 * math.log(0.35)) + 0.5 * (-0.1 * math.log(0.1))
     assert float(expected_entropy_gain(q, p, eta)) == pytest.approx(expected, rel=1e-14)
     assert float(discrete_entropy(torch.tensor([1.0, 1.0, 0.0]))) == pytest.approx(math.log(2))
+
+
+def test_the_package_exports_the_entropy_gain_function_not_the_submodule():
+    # the submodule selection/entropy_gain.py (EntropyGainSelector) shares the function's name
+    from torchrl_mega.selection import entropy_gain as exported
+    from torchrl_mega.selection.entropy import entropy_gain
+
+    assert exported is entropy_gain and callable(exported)

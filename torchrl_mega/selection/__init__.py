@@ -1,5 +1,6 @@
 """Goal selection (SELECT): the env Transforms, the selectors, the Q cutoff and go-explore."""
 
+from torchrl_mega.selection import entropy as _entropy
 from torchrl_mega.selection.base import EnvGoalSelector, GoalSelector
 from torchrl_mega.selection.candidates import (
     BEHAVIOURAL_GOAL_KEY,
@@ -14,7 +15,6 @@ from torchrl_mega.selection.cutoff import QCutoff, cutoff_floor
 from torchrl_mega.selection.entropy import (
     discrete_entropy,
     discrete_entropy_gain_scores,
-    entropy_gain,
     expected_entropy_gain,
     next_step_entropy,
     toy_conditional,
@@ -42,6 +42,9 @@ from torchrl_mega.selection.selectors import (
     ReplayDensity,
 )
 from torchrl_mega.selection.transform import GoalSelectionTransform
+
+# the submodule entropy_gain (EntropyGainSelector) was bound under the function's name when imported
+entropy_gain = _entropy.entropy_gain
 
 __all__ = [
     "BEHAVIOURAL_GOAL_KEY",
