@@ -62,6 +62,11 @@ def _args(campaign, *more):
     return [str(campaign), *more, *dirs]
 
 
+def _command(campaign, *more):
+    """The runner as a new interpreter (where a test needs a real process: rlimits, signals at start-up)."""
+    return [sys.executable, "-m", "torchrl_mega.campaign", *_args(campaign, *more)]
+
+
 def _env():
     return {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 
@@ -360,7 +365,7 @@ def test_a_disk_error_in_a_job_fails_its_run_in_one_line_and_the_others_go_on(tm
     path = _two_runs(tmp_path, big, ["selector=env"])
     limit = 512 * 1024
     proc = subprocess.run(
-        _args(path, "--jobs", jobs),
+        _command(path, "--jobs", jobs),
         capture_output=True,
         text=True,
         timeout=480,
@@ -380,7 +385,7 @@ def test_a_disk_error_in_a_job_fails_its_run_in_one_line_and_the_others_go_on(tm
 def test_ctrl_c_in_the_runners_first_seconds_is_one_line(tmp_path, campaign):
     for seconds in (1.0, 8.0):
         runner = subprocess.Popen(
-            _args(campaign, "--jobs", "2"),
+            _command(campaign, "--jobs", "2"),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

@@ -10,7 +10,7 @@ import pytest
 import torch
 import yaml
 
-from tests.campaign.test_runner import TINY, _args, _env, states
+from tests.campaign.test_runner import TINY, _command, _env, states
 from torchrl_mega.campaign import CampaignError, load_campaign, run_campaign
 from torchrl_mega.campaign.timelimit import TimeLimit, estimate_seconds, plan_runs
 from torchrl_mega.training import find_checkpoint
@@ -94,7 +94,7 @@ def test_a_time_limited_runner_starts_what_fits_gives_the_freed_core_and_checkpo
     fake_run(tmp_path / "runs" / "short_s1", {400: 100.0})
     hours = 100 / 3600
     more = ["--jobs", "2", "--hours", str(hours), "--poll", "1", "--sync-every", "1"]
-    proc = subprocess.run(_args(path, *more), capture_output=True, text=True, timeout=480, env=_env())
+    proc = subprocess.run(_command(path, *more), capture_output=True, text=True, timeout=480, env=_env())
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     log = (tmp_path / "runs" / "campaign.log").read_text()
     assert "start long_s0 (torch_threads=1)" in log and "start short_s0 (torch_threads=1)" in log

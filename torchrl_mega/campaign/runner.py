@@ -477,7 +477,7 @@ def run_campaign(
         if sync.problem:  # the copies of some runs could not be written: runs and results disagree
             note(f"results not all copied: {sync.problem}")
             failed = True
-        note(_summary(states, before, timed_out.is_set() and limit, total_steps))
+        note(_summary(states, before, timed_out.is_set() and limit, total_steps, stop[0] if stop else None))
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -533,10 +533,18 @@ def _extend(
     return extended
 
 
-def _summary(states: list[RunState], before: set[str], limit: TimeLimit | None, total_steps: Callable) -> str:
+def _summary(
+    states: list[RunState],
+    before: set[str],
+    limit: TimeLimit | None,
+    total_steps: Callable,
+    signum: int | None = None,
+) -> str:
     """The runner's last line: how many runs are done, which ended now, where the others stand."""
     done = [s.spec.name for s in states if s.done]
     why = f" at its time limit ({format_hours(limit.hours * 3600)})" if limit else ""
+    if signum:
+        why = f", stopped by {signal.Signals(signum).name}{why}"
     parts = [f"runner pid {os.getpid()} ends{why}: {len(done)} of {len(states)} runs done"]
     if now := [n for n in done if n not in before]:
         parts.append(f"ended now: {', '.join(now)}")

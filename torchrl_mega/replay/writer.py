@@ -375,12 +375,17 @@ class RFAABWriter(Writer):
             >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
             >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10), writer=RFAABWriter())
             >>> done = torch.zeros(1, 2, 1, dtype=torch.bool)
-            >>> _ = rb.extend(TensorDict({"x": torch.zeros(1, 2, 1), ("next", "done"): done}, [1, 2]))
+            >>> starts = torch.tensor([[[True], [False]]])  # is_init, as InitTracker marks episode starts
+            >>> x = torch.zeros(1, 2, 1)
+            >>> batch = TensorDict({"x": x, "is_init": starts, ("next", "done"): done}, [1, 2])
+            >>> _ = rb.extend(batch)
             >>> _ = rb.writer.end_pending_episodes(hold=True)
             >>> len(rb), rb.writer.pending_transitions  # 2 steps held back
             (0, 2)
-            >>> done[0, 0] = True  # the env's next episode: 1 step
-            >>> _ = rb.extend(TensorDict({"x": torch.ones(1, 2, 1), ("next", "done"): done}, [1, 2]))
+            >>> done[0, 0] = True  # the restarted env's next episode: 1 step, then another starts
+            >>> starts[0, 1] = True
+            >>> batch = TensorDict({"x": x + 1, "is_init": starts, ("next", "done"): done}, [1, 2])
+            >>> _ = rb.extend(batch)
             >>> len(rb), rb[:]["episode_steps_left"].flatten().tolist()  # written with it, as its own
             (3, [1, 0, 0])
         """
