@@ -4,19 +4,23 @@
 A copy holds ``.hydra/config.yaml`` and ``.hydra/overrides.yaml`` (what the run was started with, the
 layout :func:`torchrl_mega.plotting.load_run` reads), ``config.yaml`` (that config with its interpolations
 resolved), ``logs/scalars/*.csv`` and, once the run has finished, ``summary.json``. Every file is replaced
-atomically, and files the run no longer has (e.g. of a lost run restarted from scratch) are removed.
+atomically, and files the run no longer has (e.g. of a lost run restarted from scratch) are removed. A scalar
+CSV of the run that does not read (a damaged row, which a resume keeps and names) never replaces a copy that
+does: the copy is kept, with a warning naming both files.
 """
 
 from __future__ import annotations
 
 import os
 import threading
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from torchrl_mega.plotting.runs import PlotInputError, read_scalars
 from torchrl_mega.training.progress import SUMMARY_FILE
 
 __all__ = ["ResultsSync", "copy_results"]
@@ -56,6 +60,22 @@ def _replace(dst: Path, data: bytes) -> None:
         raise
 
 
+def _keeps_good_copy(source: Path, copy: Path) -> bool:
+    """Whether ``copy`` (a scalar CSV that reads) must stay over ``source`` (the run's, which does not)."""
+    if copy.parent.name != "scalars" or copy.suffix != ".csv" or not copy.is_file():
+        return False
+    try:
+        read_scalars(source)
+        return False
+    except PlotInputError as damaged:
+        try:
+            read_scalars(copy)
+        except PlotInputError:
+            return False  # both damaged: the run's is the newer
+        warnings.warn(f"{damaged}; its results copy {copy} reads and is kept", stacklevel=3)
+        return True
+
+
 def copy_results(run_dir: str | Path, dest: str | Path) -> list[Path]:
     """Mirrors the small artefacts of ``run_dir`` into ``dest`` (see the module docstring) and returns
     the files copied. A run directory that does not exist copies nothing and removes nothing.
@@ -77,6 +97,8 @@ def copy_results(run_dir: str | Path, dest: str | Path) -> list[Path]:
         try:
             data = (run_dir / rel).read_bytes()
         except OSError:  # e.g. a CSV the run is rewriting at this moment: the next copy takes it
+            continue
+        if _keeps_good_copy(run_dir / rel, dest / rel):
             continue
         _replace(dest / rel, data)
         copied.append(rel)
