@@ -1,0 +1,5 @@
+- +experiment=cpu_pointmaze
+- train.progress=false
+- selector=goaldisc
+- seed=1
+- torch_threads=1

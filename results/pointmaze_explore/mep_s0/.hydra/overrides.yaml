@@ -1,0 +1,6 @@
+- +experiment=cpu_pointmaze
+- train.progress=false
+- torch_threads=1
+- selector=env
+- train.mep=true
+- seed=0

@@ -1,0 +1,6 @@
+- +experiment=cpu_pointmaze
+- train.progress=false
+- selector=env
+- train.mep=true
+- seed=2
+- torch_threads=1
