@@ -49,6 +49,24 @@ def hindsight_replay(pointmaze_replay, reward_fn):
     return replay
 
 
+def expected_score(selector, achieved, q, eta):
+    """Eq. 9 with p = p_ag(g') (the achieved-goal KDE's density), as the reference scales it: the mean over
+    the K of q * dH / eta, dH(p) = p log p - (p + eta) log(p + eta)."""
+    p = np.exp(log_density(selector.density.model, achieved))
+    dh = p * np.log(p) - (p + eta) * np.log(p + eta)
+    return (q * dh / eta).mean(-1)
+
+
+def select_after_episodes(selector, achieved, behavioural):
+    """A selection for 2 envs whose pool is the (behavioural, achieved) pairs of the episodes that have
+    just ended (``[1, L, G]`` each), handed over as the transform does."""
+    start = torch.zeros(2, 2)
+    recent_lengths = torch.tensor([achieved.shape[1]])
+    return selector.select(
+        start, start, start, recent=achieved, recent_lengths=recent_lengths, recent_behavioural=behavioural
+    )
+
+
 def starts(replay, n):
     data = replay[:]
     first = (data["episode_step"].squeeze(-1) == 0).nonzero().squeeze(-1)[:n]
@@ -82,12 +100,8 @@ def test_scores_match_an_independent_computation(hindsight_replay, agent):
     q = np.exp(log_q - log_q.max(-1, keepdims=True))
     q /= q.sum(-1, keepdims=True)
     np.testing.assert_allclose(ctx.extra["conditional"].numpy(), q, rtol=2e-3, atol=1e-6)
-    # Eq. 9 with p = p_ag(g') (the achieved-goal KDE's density) and eta = 1 / stored transitions, as the
-    # reference scales it: mean over the K of q * dH / eta
-    p = np.exp(log_density(selector.density.model, achieved))
-    eta = 1.0 / len(replay)
-    dh = p * np.log(p) - (p + eta) * np.log(p + eta)
-    expected = (q * dh / eta).mean(-1)
+    # Eq. 9 with eta = 1 / stored transitions
+    expected = expected_score(selector, achieved, q, 1.0 / len(replay))
     np.testing.assert_allclose(score.numpy(), expected, rtol=2e-3)
     # the reference's argmin: -gain where valid, Q * -1e-8 under the cutoff
     ranked = np.where(ctx.valid.numpy(), -expected, ctx.q.double().numpy() * -1e-8)
@@ -137,17 +151,7 @@ def test_the_forced_fit_uses_the_pairs_of_episodes_that_just_ended():
 
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
     selector = make(rb, every=50)
-    achieved = torch.rand(1, 30, 2)
-    behavioural = torch.full((1, 30, 2), 0.5)
-    start = torch.zeros(2, 2)
-    selector.select(
-        start,
-        start,
-        start,
-        recent=achieved,
-        recent_lengths=torch.tensor([30]),
-        recent_behavioural=behavioural,
-    )
+    select_after_episodes(selector, torch.rand(1, 30, 2), torch.full((1, 30, 2), 0.5))
     assert selector.conditional_fitted and "score" in selector.last.extra
     assert torch.allclose(selector.behavioural_density.mean, torch.tensor(0.5))  # on the handed-over pairs
 
@@ -165,22 +169,12 @@ def test_eta_counts_the_transitions_of_the_episodes_that_just_ended(stored):
         goals = torch.rand(stored, 2)
         rb.extend(TensorDict({"desired_goal": goals, ("next", "achieved_goal"): goals}, [stored]))
     selector = make(rb, every=50)
-    achieved, behavioural = torch.rand(1, 30, 2), torch.rand(1, 30, 2)
-    start = torch.zeros(2, 2)
-    selector.select(
-        start,
-        start,
-        start,
-        recent=achieved,
-        recent_lengths=torch.tensor([30]),
-        recent_behavioural=behavioural,
-    )
+    select_after_episodes(selector, torch.rand(1, 30, 2), torch.rand(1, 30, 2))
     ctx = selector.last
-    q = ctx.extra["conditional"].numpy()
-    p = np.exp(log_density(selector.density.model, ctx.extra["achieved"]))
-    eta = 1.0 / (stored + 30)
-    dh = p * np.log(p) - (p + eta) * np.log(p + eta)
-    np.testing.assert_allclose(ctx.extra["score"].numpy(), (q * dh / eta).mean(-1), rtol=2e-3)
+    expected = expected_score(
+        selector, ctx.extra["achieved"], ctx.extra["conditional"].numpy(), 1 / (stored + 30)
+    )
+    np.testing.assert_allclose(ctx.extra["score"].numpy(), expected, rtol=2e-3)
 
 
 def test_conditional_cadence_and_state(pointmaze_replay):
