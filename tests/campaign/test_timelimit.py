@@ -35,26 +35,36 @@ def write_campaign(tmp_path, methods, seeds=((0,),)):
     return path
 
 
-def test_estimates_use_the_runs_own_speed_else_the_slowest_run_of_its_method_else_of_any(tmp_path):
+def test_estimates_use_the_runs_own_speed_else_the_median_run_of_its_method_else_of_any(tmp_path):
     path = write_campaign(
         tmp_path,
         [{"name": "a", "overrides": ["selector=env"]}, {"name": "b", "overrides": ["selector=mega"]}],
-        seeds=[[0, 1, 2]],
+        seeds=[[0, 1, 2, 3]],
     )
-    campaign, runs, results = load_campaign(path), tmp_path / "runs", tmp_path / "results"
+    campaign, runs = load_campaign(path), tmp_path / "runs"
     fake_run(runs / "a_s1", {100: 10.0, 200: 5.0})  # 30 s to step 200, then 5 steps/s
-    fake_run(results / "a_s2", {200: 20.0})  # (a run directory gone: its results copy)
+    fake_run(runs / "a_s2", {200: 20.0})  # 10 s to step 200, then 20 steps/s
+    fake_run(runs / "a_s3", {200: 1.0})  # slowed by work beside it: 200 s, then 1 step/s
     fake_run(runs / "b_s0", {100: 1.0}, finished=False)
-    assert estimate_seconds(campaign, campaign.run("a_s1"), 150, 400, runs, results) == 10 + 40
-    assert estimate_seconds(campaign, campaign.run("a_s0"), 0, 400, runs, results) == 30 + 40  # slowest a
-    assert estimate_seconds(campaign, campaign.run("b_s1"), 0, 300, runs, results) == 300  # b_s0's
+    assert estimate_seconds(campaign, campaign.run("a_s1"), 150, 400, runs) == 10 + 40
+    # the median of a's runs (a_s1: 30 + 40, a_s2: 10 + 10, a_s3: 200 + 200), not the slowest
+    assert estimate_seconds(campaign, campaign.run("a_s0"), 0, 400, runs) == 30 + 40
+    assert estimate_seconds(campaign, campaign.run("b_s1"), 0, 300, runs) == 300  # b_s0's
     (runs / "b_s0" / "logs" / "scalars" / "env_steps_per_s.csv").write_text("")
-    assert (
-        estimate_seconds(campaign, campaign.run("b_s1"), 0, 300, runs, results) == 30 + 20
-    )  # the slowest of any method: a_s1
+    # the median of any method's: a_s1 30 + 20, a_s2 10 + 5, a_s3 200 + 100
+    assert estimate_seconds(campaign, campaign.run("b_s1"), 0, 300, runs) == 30 + 20
     (tmp_path / "other").mkdir()
     other = load_campaign(write_campaign(tmp_path / "other", [{"name": "c"}]))
-    assert estimate_seconds(other, other.runs[0], 0, 10, runs, results) is None  # nothing measured yet
+    assert estimate_seconds(other, other.runs[0], 0, 10, runs) is None  # nothing measured yet
+
+
+def test_a_results_copy_from_another_machine_is_no_estimate(tmp_path):
+    """The results folder is committed: its speeds may come from another machine (a slow VM's would keep
+    every run from starting on a fast one)."""
+    path = write_campaign(tmp_path, [{"name": "a", "overrides": ["selector=env"]}])
+    campaign, runs, results = load_campaign(path), tmp_path / "runs", tmp_path / "results"
+    fake_run(results / "a_s0", {200: 0.01}, finished=False)  # (its run directory is gone)
+    assert estimate_seconds(campaign, campaign.run("a_s0"), 0, 400, runs) is None
 
 
 def test_the_plan_starts_what_ends_in_time_and_gives_idle_cores_to_the_runs_that_run():

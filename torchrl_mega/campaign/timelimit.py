@@ -1,9 +1,10 @@
 """A runner's time limit (``run --hours H``): which runs can end before it, and how many cores each gets.
 
-A run's time to its budget is estimated from the speeds runs logged (``env_steps_per_s``, the speed over
-each log interval): its own newest speed for the steps it has left; a run that has logged none yet takes
-the time the slowest logged run of the same method took (else of any method) over the same env steps,
-each beyond its last row at its newest speed. A run with no estimate at all (no run of the campaign has
+A run's time to its budget is estimated from the speeds runs logged on this machine (``env_steps_per_s``
+in their run directories, the speed over each log interval; a results copy may come from another machine):
+its own newest speed for the steps it has left; a run that has logged none yet takes the median of the
+times the logged runs of the same method took (else of any method) over the same env steps, each beyond
+its last row at its newest speed (the median: a run slowed by work beside it does not hold back the rest). A run with no estimate at all (no run of the campaign has
 logged a speed yet) may start: its first log rows measure it. A run *fits* when ``MARGIN`` times its
 estimate is within the time left (the margin covers start-up, evaluations and the slower late steps).
 
@@ -82,18 +83,14 @@ def format_hours(seconds: float) -> str:
     return f"{seconds / 60:.0f} min" if seconds >= 60 else f"{seconds:.0f} s"
 
 
-def logged_pace(*run_dirs: Path) -> Series | None:
-    """The logged speeds (``env_steps_per_s``) of the first of ``run_dirs`` that has some (a run directory,
-    then its results copy), or ``None``."""
-    for run_dir in run_dirs:
-        try:
-            pace = read_scalars(Path(run_dir) / SPEED_CSV)
-        except (OSError, ValueError):
-            continue
-        ok = np.isfinite(pace.values) & (pace.values > 0)
-        if ok.any():
-            return Series(pace.steps[ok], pace.values[ok])
-    return None
+def logged_pace(run_dir: Path) -> Series | None:
+    """The speeds (``env_steps_per_s``) a run directory logged, or ``None``."""
+    try:
+        pace = read_scalars(Path(run_dir) / SPEED_CSV)
+    except (OSError, ValueError):
+        return None
+    ok = np.isfinite(pace.values) & (pace.values > 0)
+    return Series(pace.steps[ok], pace.values[ok]) if ok.any() else None
 
 
 def seconds_between(pace: Series, start: int, stop: int) -> float:
@@ -136,17 +133,15 @@ def plan_runs(estimates: Sequence[tuple[str, float | None]], cores: int, limit: 
     return {name: cores // len(chosen) + (i < cores % len(chosen)) for i, name in enumerate(chosen)}
 
 
-def estimate_seconds(
-    campaign: Campaign, spec: RunSpec, done: int, total: int, runs_dir: Path, results_dir: Path
-) -> float | None:
+def estimate_seconds(campaign: Campaign, spec: RunSpec, done: int, total: int, runs_dir: Path) -> float | None:
     """Seconds ``spec`` needs from env step ``done`` to ``total`` (see the module docstring), or ``None``."""
-    own = logged_pace(runs_dir / spec.name, results_dir / spec.name)
+    own = logged_pace(runs_dir / spec.name)
     if own is not None:
         return seconds_between(own, done, total)
     others = [s for s in campaign.runs if s.name != spec.name]
     same = [s for s in others if s.method.name == spec.method.name]
     for group in (same, others):
-        paces = [logged_pace(runs_dir / s.name, results_dir / s.name) for s in group]
+        paces = [logged_pace(runs_dir / s.name) for s in group]
         if seconds := [seconds_between(p, done, total) for p in paces if p is not None]:
-            return max(seconds)
+            return float(np.median(seconds))
     return None
