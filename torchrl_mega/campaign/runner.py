@@ -323,7 +323,10 @@ def run_campaign(
         # (a lost or never-checkpointed run starts again from env step 0)
         done = {s.spec.name: (s.env_steps or 0) if s.state in (RESUMABLE, RUNNING) else 0 for s in states}
         return [
-            (s.spec.name, estimate_seconds(campaign, s.spec, done[s.spec.name], total_steps(s.spec), runs_dir))
+            (
+                s.spec.name,
+                estimate_seconds(campaign, s.spec, done[s.spec.name], total_steps(s.spec), runs_dir),
+            )
             for s in states
             if s.spec.name in names
         ]

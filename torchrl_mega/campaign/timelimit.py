@@ -4,9 +4,10 @@ A run's time to its budget is estimated from the speeds runs logged on this mach
 in their run directories, the speed over each log interval; a results copy may come from another machine):
 its own newest speed for the steps it has left; a run that has logged none yet takes the median of the
 times the logged runs of the same method took (else of any method) over the same env steps, each beyond
-its last row at its newest speed (the median: a run slowed by work beside it does not hold back the rest). A run with no estimate at all (no run of the campaign has
-logged a speed yet) may start: its first log rows measure it. A run *fits* when ``MARGIN`` times its
-estimate is within the time left (the margin covers start-up, evaluations and the slower late steps).
+its last row at its newest speed (the median: a run slowed by work beside it does not hold back the rest).
+A run with no estimate at all (no run of the campaign has logged a speed yet) may start: its first log
+rows measure it. A run *fits* when ``MARGIN`` times its estimate is within the time left (the margin covers
+start-up, evaluations and the slower late steps).
 
 :func:`plan_runs` chooses, in the campaign's order, up to one run per core among those that fit or have
 no estimate, and shares the cores among them: a run alone on two cores gets ``torch_threads=2``. When
@@ -133,7 +134,9 @@ def plan_runs(estimates: Sequence[tuple[str, float | None]], cores: int, limit: 
     return {name: cores // len(chosen) + (i < cores % len(chosen)) for i, name in enumerate(chosen)}
 
 
-def estimate_seconds(campaign: Campaign, spec: RunSpec, done: int, total: int, runs_dir: Path) -> float | None:
+def estimate_seconds(
+    campaign: Campaign, spec: RunSpec, done: int, total: int, runs_dir: Path
+) -> float | None:
     """Seconds ``spec`` needs from env step ``done`` to ``total`` (see the module docstring), or ``None``."""
     own = logged_pace(runs_dir / spec.name)
     if own is not None:
