@@ -1,0 +1,104 @@
+"""The runner on real full and read-only file systems (a tmpfs mounted in a private user and mount namespace,
+``unshare -rm``): a read-only or full runs directory at start, and a runs disk that fills up mid-run, are one
+line naming the path, and the results copy keeps what ended."""
+
+from __future__ import annotations
+
+import shlex
+import shutil
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from tests.campaign.test_runner import ROOT, TINY, _env
+
+pytestmark = pytest.mark.skipif(
+    shutil.which("unshare") is None
+    or subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode != 0,
+    reason="needs unshare -rm (unprivileged user and mount namespaces) to mount a small tmpfs",
+)
+
+
+def _campaign(tmp_path, methods):
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump({"name": "tiny", "overrides": TINY, "seeds": [[0]], "methods": methods}))
+    return path
+
+
+def _in_namespace(tmp_path, campaign, mount: str, *, then: str = "") -> subprocess.CompletedProcess:
+    """Runs the runner on ``tmp_path/runs``, a tmpfs mounted as ``mount`` says, then ``then`` (a shell line,
+    in the same namespace: the tmpfs is gone once it ends)."""
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    runner = [sys.executable, "-m", "torchrl_mega.campaign", str(campaign), "--jobs", "1"]
+    runner += ["--runs-dir", str(runs), "--results-dir", str(tmp_path / "results")]
+    script = f"{mount}\n{shlex.join(runner)}\necho rc=$?\n{then}"
+    return subprocess.run(
+        ["unshare", "-rm", "sh", "-c", script.replace("RUNS", shlex.quote(str(runs)))],
+        capture_output=True,
+        text=True,
+        timeout=480,
+        cwd=ROOT,
+        env=_env(),
+    )
+
+
+def _rc(proc) -> int:
+    return int(proc.stdout.rsplit("rc=", 1)[1].split()[0])
+
+
+def _one_error(proc) -> str:
+    assert "Traceback" not in proc.stdout + proc.stderr, proc.stderr[-3000:]
+    errors = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(errors) == 1, proc.stderr[-3000:]
+    return errors[0]
+
+
+def test_a_read_only_runs_directory_is_one_line_naming_it(tmp_path):
+    campaign = _campaign(tmp_path, [{"name": "her", "overrides": ["selector=env"]}])
+    proc = _in_namespace(tmp_path, campaign, "mount -t tmpfs tmpfs RUNS && mount -o remount,ro RUNS")
+    assert _rc(proc) == 2
+    line = _one_error(proc)
+    assert line == (
+        f"error: cannot write to the runs directory {tmp_path / 'runs'} (Read-only file system): make it "
+        "writable, free some space or choose another with --runs-dir"
+    ), line
+    assert "already being run" not in line
+    assert not (tmp_path / "results").exists()  # nothing written
+
+
+def test_a_full_runs_disk_at_start_is_one_line_naming_it(tmp_path):
+    campaign = _campaign(tmp_path, [{"name": "her", "overrides": ["selector=env"]}])
+    fill = "mount -t tmpfs -o size=64k tmpfs RUNS && (cat /dev/zero > RUNS/fill 2>/dev/null; true)"
+    proc = _in_namespace(tmp_path, campaign, fill)
+    assert _rc(proc) == 2
+    assert _one_error(proc) == (
+        f"error: cannot write to the runs directory {tmp_path / 'runs'} (No space left on device): make it "
+        "writable, free some space or choose another with --runs-dir"
+    )
+    assert not (tmp_path / "results").exists()
+
+
+def test_a_runs_disk_that_fills_mid_run_fails_the_run_in_one_line_and_keeps_the_results(tmp_path):
+    # 2 MiB: the runner's files and the run's logs fit, the large agent's first checkpoint does not
+    campaign = _campaign(tmp_path, [{"name": "big", "overrides": ["selector=env", "agent.hidden=[512,512]"]}])
+    status = shlex.join([sys.executable, "-m", "torchrl_mega.campaign", str(campaign), "status"])
+    status += f" --runs-dir RUNS --results-dir {shlex.quote(str(tmp_path / 'results'))}"
+    proc = _in_namespace(tmp_path, campaign, "mount -t tmpfs -o size=2m tmpfs RUNS", then=status)
+    assert _rc(proc) == 1, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "Traceback" not in proc.stdout + proc.stderr, proc.stderr[-3000:]
+    failed = [line for line in proc.stdout.splitlines() if "big_s0 failed:" in line]
+    assert failed, proc.stdout[-3000:]
+    assert failed[0].startswith("big_s0 failed: exit 1: error: checkpoint needs ") and failed[0].endswith(
+        f"but {tmp_path / 'runs' / 'big_s0'} has 2 MiB free (no space left on device); there is no earlier "
+        "checkpoint: free some space and start the run again"
+    ), failed[0]
+    status = proc.stdout.rsplit("rc=", 1)[1]  # what status says after it, on the same full disk
+    assert (
+        "  big_s0  failed: exit 1: error: checkpoint needs " in status
+        and "(the next runner retries it)" in status
+    )
+    # the results copy, outside the full disk, has the run's logged rows
+    assert (tmp_path / "results" / "big_s0" / "logs" / "scalars" / "env_steps_per_s.csv").stat().st_size > 0
