@@ -21,22 +21,28 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-def _campaign(tmp_path, methods):
+def _campaign(tmp_path, methods, figures=()):
     path = tmp_path / "tiny.yaml"
-    path.write_text(yaml.safe_dump({"name": "tiny", "overrides": TINY, "seeds": [[0]], "methods": methods}))
+    spec = {"name": "tiny", "overrides": TINY, "seeds": [[0]], "methods": methods, "figures": list(figures)}
+    path.write_text(yaml.safe_dump(spec))
     return path
 
 
-def _in_namespace(tmp_path, campaign, mount: str, *, then: str = "") -> subprocess.CompletedProcess:
-    """Runs the runner on ``tmp_path/runs``, a tmpfs mounted as ``mount`` says, then ``then`` (a shell line,
-    in the same namespace: the tmpfs is gone once it ends)."""
-    runs = tmp_path / "runs"
-    runs.mkdir()
-    runner = [sys.executable, "-m", "torchrl_mega.campaign", str(campaign), "--jobs", "1"]
-    runner += ["--runs-dir", str(runs), "--results-dir", str(tmp_path / "results")]
-    script = f"{mount}\n{shlex.join(runner)}\necho rc=$?\n{then}"
+def _in_namespace(tmp_path, campaign, mount: str, *more: str, then: str = "") -> subprocess.CompletedProcess:
+    """Runs the campaign CLI (``more``; default: run it) after ``mount`` (a shell line: ``RUNS``, ``RESULTS``
+    and ``OUT`` stand for ``tmp_path``'s runs, results and figures folders), then ``then`` (a shell line, in
+    the same namespace: the tmpfs is gone once it ends)."""
+    places = {name: tmp_path / name.lower() for name in ("RUNS", "RESULTS", "OUT")}
+    for name in ("RUNS", "RESULTS", "OUT"):
+        if name in mount:
+            places[name].mkdir(exist_ok=True)
+    cli = [sys.executable, "-m", "torchrl_mega.campaign", str(campaign), *(more or ("--jobs", "1"))]
+    cli += ["--runs-dir", "RUNS", "--results-dir", "RESULTS"]
+    script = f"{mount}\n{shlex.join(cli)}\necho rc=$?\n{then}"
+    for name, path in places.items():
+        script = script.replace(name, shlex.quote(str(path)))
     return subprocess.run(
-        ["unshare", "-rm", "sh", "-c", script.replace("RUNS", shlex.quote(str(runs)))],
+        ["unshare", "-rm", "sh", "-c", script],
         capture_output=True,
         text=True,
         timeout=480,
@@ -58,7 +64,7 @@ def _one_error(proc) -> str:
 
 def test_a_read_only_runs_directory_is_one_line_naming_it(tmp_path):
     campaign = _campaign(tmp_path, [{"name": "her", "overrides": ["selector=env"]}])
-    proc = _in_namespace(tmp_path, campaign, "mount -t tmpfs tmpfs RUNS && mount -o remount,ro RUNS")
+    proc = _in_namespace(tmp_path, campaign, READ_ONLY.format("RUNS"))
     assert _rc(proc) == 2
     line = _one_error(proc)
     assert line == (
@@ -69,10 +75,39 @@ def test_a_read_only_runs_directory_is_one_line_naming_it(tmp_path):
     assert not (tmp_path / "results").exists()  # nothing written
 
 
+FULL = "mount -t tmpfs -o size=64k tmpfs {0} && (cat /dev/zero > {0}/fill 2>/dev/null; true)"
+READ_ONLY = "mount -t tmpfs tmpfs {0} && mount -o remount,ro {0}"
+
+
+@pytest.mark.parametrize("disk", ["read-only", "full"])
+def test_a_read_only_or_full_results_folder_at_start_is_one_line_naming_it(tmp_path, disk):
+    campaign = _campaign(tmp_path, [{"name": "her", "overrides": ["selector=env"]}])
+    proc = _in_namespace(tmp_path, campaign, (READ_ONLY if disk == "read-only" else FULL).format("RESULTS"))
+    assert _rc(proc) == 2
+    why = "Read-only file system" if disk == "read-only" else "No space left on device"
+    assert _one_error(proc) == (
+        f"error: cannot write to the results folder {tmp_path / 'results'} ({why}): make it writable, free "
+        "some space or choose another with --results-dir"
+    )
+    assert not (tmp_path / "runs").exists()  # nothing written
+
+
+def test_plot_to_a_read_only_folder_is_one_line_naming_the_figure(tmp_path):
+    figure = {"name": "success", "title": "t", "methods": ["her"], "metrics": ["test_success"]}
+    campaign = _campaign(tmp_path, [{"name": "her", "overrides": ["selector=env"]}], [figure])
+    # a committed run's results (the exploration campaign's HER seed 0)
+    shutil.copytree(ROOT / "results" / "pointmaze_explore" / "her_s0", tmp_path / "results" / "her_s0")
+    proc = _in_namespace(tmp_path, campaign, READ_ONLY.format("OUT"), "plot", "--out", "OUT")
+    assert _rc(proc) == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
+    line = _one_error(proc)
+    assert line.startswith(
+        f"error: cannot write the figure {tmp_path / 'out' / 'success.png'} (Read-only file"
+    )
+
+
 def test_a_full_runs_disk_at_start_is_one_line_naming_it(tmp_path):
     campaign = _campaign(tmp_path, [{"name": "her", "overrides": ["selector=env"]}])
-    fill = "mount -t tmpfs -o size=64k tmpfs RUNS && (cat /dev/zero > RUNS/fill 2>/dev/null; true)"
-    proc = _in_namespace(tmp_path, campaign, fill)
+    proc = _in_namespace(tmp_path, campaign, FULL.format("RUNS"))
     assert _rc(proc) == 2
     assert _one_error(proc) == (
         f"error: cannot write to the runs directory {tmp_path / 'runs'} (No space left on device): make it "
@@ -85,7 +120,7 @@ def test_a_runs_disk_that_fills_mid_run_fails_the_run_in_one_line_and_keeps_the_
     # 2 MiB: the runner's files and the run's logs fit, the large agent's first checkpoint does not
     campaign = _campaign(tmp_path, [{"name": "big", "overrides": ["selector=env", "agent.hidden=[512,512]"]}])
     status = shlex.join([sys.executable, "-m", "torchrl_mega.campaign", str(campaign), "status"])
-    status += f" --runs-dir RUNS --results-dir {shlex.quote(str(tmp_path / 'results'))}"
+    status += " --runs-dir RUNS --results-dir RESULTS"
     proc = _in_namespace(tmp_path, campaign, "mount -t tmpfs -o size=2m tmpfs RUNS", then=status)
     assert _rc(proc) == 1, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "Traceback" not in proc.stdout + proc.stderr, proc.stderr[-3000:]
