@@ -3,7 +3,8 @@ launchers, restartable at any moment, with each run's results copied into the re
 
 ``python -m torchrl_mega.campaign pointmaze`` runs ``conf/campaign/pointmaze.yaml`` (``--hours H``: only
 the runs that end within H hours, checkpointing the others at the limit); ``... status`` prints every run's
-state; ``... plot`` draws the campaign's figures from its results folder.
+state; ``... plot`` draws the campaign's figures from its results folder; ``... table COLUMN ...`` prints
+its numbers as a Markdown table.
 
 Example:
     >>> from torchrl_mega.campaign import load_campaign
@@ -27,12 +28,14 @@ from torchrl_mega.campaign.spec import (
     load_campaign,
 )
 from torchrl_mega.campaign.state import RunState, campaign_states, format_status, run_state
+from torchrl_mega.campaign.table import Column, campaign_table, parse_column
 from torchrl_mega.campaign.timelimit import TimeLimit, estimate_seconds, plan_runs
 
 __all__ = [
     "LOGGED_METRICS",
     "Campaign",
     "CampaignError",
+    "Column",
     "Figure",
     "Method",
     "ResultsSync",
@@ -41,6 +44,7 @@ __all__ = [
     "TimeLimit",
     "campaign_runner_pid",
     "campaign_states",
+    "campaign_table",
     "copy_results",
     "default_results_dir",
     "default_runs_dir",
@@ -49,6 +53,7 @@ __all__ = [
     "format_status",
     "launcher_overrides",
     "load_campaign",
+    "parse_column",
     "plan_runs",
     "plot_campaign",
     "run_campaign",

@@ -1,8 +1,9 @@
-"""``python -m torchrl_mega.campaign CAMPAIGN [run | status | plot] [options] [hydra.launcher.<field>=...]``
+"""``python -m torchrl_mega.campaign CAMPAIGN [run | status | plot | table] [options] [SETTING | COLUMN ...]``
 
 CAMPAIGN is a name under conf/campaign/ or a campaign file's path. ``run`` (the default) runs every
 unfinished run and may be started again at any moment; ``status`` prints each run's state; ``plot`` draws
-the figures from the results folder.
+the figures from the results folder; ``table COLUMN ...`` prints the methods' numbers (mean +- std over
+the seeds) as a Markdown table (``torchrl_mega.campaign.table``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 
 from torchrl_mega.campaign.spec import CampaignError
 
-COMMANDS = ("run", "status", "plot")
+COMMANDS = ("run", "status", "plot", "table")
 RUNS_HELP = (
     "run directories (default: $TORCHRL_MEGA_CAMPAIGNS/<name> or ~/.cache/torchrl-mega/campaigns/<name>)"
 )
@@ -25,14 +26,16 @@ RUNS_HELP = (
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m torchrl_mega.campaign",
-        description="Run a campaign of train.py runs (conf/campaign/), show its status, plot its figures.",
+        description="Run a campaign of train.py runs (conf/campaign/), show its status, plot its figures, "
+        "tabulate its numbers.",
     )
     parser.add_argument("campaign", help="a campaign name (conf/campaign/<name>.yaml) or file")
     parser.add_argument(
         "rest",
         nargs="*",
-        metavar="[run | status | plot] [hydra.launcher.<field>=...]",
-        help="the command (default: run), then hydra.launcher settings (run only)",
+        metavar="[run | status | plot | table] [hydra.launcher.<field>=... | COLUMN ...]",
+        help="the command (default: run), then hydra.launcher settings (run) or columns (table: "
+        "METRIC, METRIC@STEP, METRIC@A-B, end)",
     )
     parser.add_argument("--runs-dir", type=Path, help=RUNS_HELP)
     parser.add_argument("--results-dir", type=Path, help="results copies (default: results/<name>)")
@@ -75,6 +78,7 @@ def _main(argv: list[str] | None) -> int:
     from torchrl_mega.campaign import (
         campaign_runner_pid,
         campaign_states,
+        campaign_table,
         default_results_dir,
         default_runs_dir,
         format_status,
@@ -92,10 +96,13 @@ def _main(argv: list[str] | None) -> int:
         campaign = load_campaign(args.campaign)
         runs_dir = (args.runs_dir or default_runs_dir(campaign.name)).expanduser().resolve()
         results_dir = (args.results_dir or default_results_dir(campaign.name)).expanduser().resolve()
-        if args.command != "run" and args.overrides:
-            raise CampaignError(f"{args.overrides[0]}: settings only go with run")
         if args.command != "run" and args.hours is not None:
             raise CampaignError("--hours goes with run")
+        if args.command == "table":
+            print(campaign_table(campaign, results_dir, args.overrides))
+            return 0
+        if args.command != "run" and args.overrides:
+            raise CampaignError(f"{args.overrides[0]}: settings only go with run")
         if args.command == "status":
             states = campaign_states(campaign, runs_dir, results_dir)
             print(format_status(campaign, states, runs_dir, campaign_runner_pid(runs_dir)))

@@ -46,7 +46,7 @@ def _against_hours(run: Run, metric: str) -> Series | None:
     return Series((grid * 60).round().astype(np.int64), np.interp(grid, t, series.values))
 
 
-def _runs(campaign: Campaign, results_dir: Path, method: str) -> tuple[list[Run], list[Run]]:
+def method_runs(campaign: Campaign, results_dir: Path, method: str) -> tuple[list[Run], list[Run]]:
     """``(finished, unfinished)`` runs of ``method`` that have results."""
     finished, unfinished = [], []
     for spec in campaign.runs:
@@ -60,8 +60,9 @@ def _runs(campaign: Campaign, results_dir: Path, method: str) -> tuple[list[Run]
     return finished, unfinished
 
 
-def _last_step(run: Run) -> int:
-    return max(int(s.steps[-1]) for s in run.scalars.values() if len(s))
+def last_step(run: Run) -> int:
+    """The newest env step a run logged."""
+    return max((int(s.steps[-1]) for s in run.scalars.values() if len(s)), default=0)
 
 
 def draw_figure(campaign: Campaign, figure: Figure, results_dir: str | Path) -> MplFigure | None:
@@ -76,7 +77,7 @@ def draw_figure(campaign: Campaign, figure: Figure, results_dir: str | Path) -> 
     handles, labels = {}, {}
     for i, name in enumerate(figure.methods):
         method = campaign.methods[name]
-        finished, unfinished = _runs(campaign, results_dir, name)
+        finished, unfinished = method_runs(campaign, results_dir, name)
         runs = finished + unfinished
         if not runs:
             continue
@@ -103,7 +104,7 @@ def draw_figure(campaign: Campaign, figure: Figure, results_dir: str | Path) -> 
             handles[name] = line
         seeds = f"{len(runs)} seed{'s' * (len(runs) != 1)}"
         if unfinished:
-            at = ", ".join(f"{Path(r.path).name} at {format_steps(_last_step(r))}" for r in unfinished)
+            at = ", ".join(f"{Path(r.path).name} at {format_steps(last_step(r))}" for r in unfinished)
             seeds += f"; unfinished: {at}"
         labels[name] = f"{method.label} ({seeds})"
     if not handles:
