@@ -16,12 +16,15 @@ from torchrl_mega.campaign.timelimit import TimeLimit, estimate_seconds, plan_ru
 from torchrl_mega.training import find_checkpoint
 
 
-def fake_run(run_dir, speeds, *, finished=True):
-    """A run directory that logged ``{step: env steps/s}`` (and finished)."""
+def fake_run(run_dir, speeds, *, finished=True, threads=None):
+    """A run directory that logged ``{step: env steps/s}`` (and finished), on ``threads`` torch threads
+    (``{step: threads}``; ``None``: no such log, as runs logged before it)."""
     scalars = run_dir / "logs" / "scalars"
     scalars.mkdir(parents=True)
     rows = "".join(f"{step},{speed}\n" for step, speed in speeds.items())
     (scalars / "env_steps_per_s.csv").write_text(rows)
+    if threads is not None:
+        (scalars / "torch_threads.csv").write_text("".join(f"{k},{v}\n" for k, v in threads.items()))
     (scalars / "test_success.csv").write_text("".join(f"{step},0.0\n" for step in speeds))
     if finished:
         summary = {"env_steps": max(speeds), "optim_steps": 1, "test_success": 0.0, "end": "budget"}
@@ -65,6 +68,21 @@ def test_a_results_copy_from_another_machine_is_no_estimate(tmp_path):
     campaign, runs, results = load_campaign(path), tmp_path / "runs", tmp_path / "results"
     fake_run(results / "a_s0", {200: 0.01}, finished=False)  # (its run directory is gone)
     assert estimate_seconds(campaign, campaign.run("a_s0"), 0, 400, runs) is None
+
+
+def test_speeds_logged_on_two_threads_count_two_cores(tmp_path):
+    """A run measured on two threads: its speed is two cores' (a seed after it was started on two cores
+    with too little time, as if one core had run that fast)."""
+    path = write_campaign(tmp_path, [{"name": "a", "overrides": ["selector=env"]}], seeds=[[0, 1]])
+    campaign, runs = load_campaign(path), tmp_path / "runs"
+    # 100 steps on 1 thread at 10 steps/s, then 300 on 2 threads at 15 steps/s (7.5 per core-second)
+    fake_run(runs / "a_s0", {100: 10.0, 400: 15.0}, threads={100: 1, 400: 2})
+    assert estimate_seconds(campaign, campaign.run("a_s0"), 100, 400, runs) == 40.0  # core-seconds
+    assert estimate_seconds(campaign, campaign.run("a_s1"), 0, 400, runs) == 10 + 40
+    assert estimate_seconds(campaign, campaign.run("a_s0"), 400, 700, runs) == 40.0  # at the newest speed
+    # 50 core-seconds: it fits 30 s left on 2 cores (at best 25 s), not on one
+    limit = TimeLimit(30 / 3600)
+    assert limit.fits(50.0, cores=2) and not limit.fits(50.0)
 
 
 def test_the_plan_starts_what_ends_in_time_and_gives_idle_cores_to_the_runs_that_run():

@@ -283,7 +283,7 @@ def test_a_checkpoint_saved_before_the_episode_and_loss_windows_restores_them_em
     restore_training_state(
         {"progress": progress.state_dict()}, progress=progress, episodes=episodes, losses=losses
     )
-    assert progress.env_steps == 400 and episodes.flush(400).keys() == {"env_steps_per_s"}
+    assert progress.env_steps == 400 and episodes.flush(400).keys() == {"env_steps_per_s", "torch_threads"}
     assert losses.flush() == {}
     with pytest.raises(KeyError):  # anything else a checkpoint must hold is still required
         restore_training_state({}, progress=progress)

@@ -354,7 +354,7 @@ def run_campaign(
                     if s.state in TODO and s.spec.name not in batch and s.spec.name in configs
                 }
                 todo = estimates(states, set(running) | waiting)
-                late = [n for n, seconds in todo if n in running and not limit.fits(seconds)]
+                late = [n for n, seconds in todo if n in running and not limit.fits(seconds, batch[n])]
                 if ended or late:
                     plan = plan_runs(todo, cores, limit)
                     if plan != {n: batch[n] for n in running}:

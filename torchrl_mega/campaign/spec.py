@@ -129,6 +129,7 @@ LOGGED_METRICS = frozenset(
         *("test_success", "test_episodes", "train_success", "intrinsic_success", "intrinsic_success_last10"),
         *("loss_actor", "loss_critic", "q_pred", "q_target", "action_penalty"),
         *("optim_steps", "buffer_size", "desired_goal_coverage", "env_steps_per_s", "time_ms_per_env_step"),
+        "torch_threads",
         *("cells_reached", "cell_entropy", "ag_entropy", "density_fits", "density_loss"),
         *("goal_log_density", "goal_q", "candidate_valid_fraction", "all_invalid_fraction"),
         *("env_goal_fallbacks", "cutoff", "cutoff_floor", "omega_alpha", "omega_kl", "env_goal_fraction"),

@@ -1,17 +1,21 @@
 """A runner's time limit (``run --hours H``): which runs can end before it, and how many cores each gets.
 
-A run's time to its budget is estimated from the speeds runs logged on this machine (``env_steps_per_s``
-in their run directories, the speed over each log interval; a results copy may come from another machine):
-its own newest speed for the steps it has left; a run that has logged none yet takes the median of the
-times the logged runs of the same method took (else of any method) over the same env steps, each beyond
-its last row at its newest speed (the median: a run slowed by work beside it does not hold back the rest).
-A run with no estimate at all (no run of the campaign has logged a speed yet) may start: its first log
-rows measure it. A run *fits* when ``MARGIN`` times its estimate is within the time left (the margin covers
-start-up, evaluations and the slower late steps).
+Estimates are in *core-seconds*: a run's logged speeds (``env_steps_per_s``, the speed over each log
+interval) divided by the torch threads it ran on (``torch_threads``, logged beside it; 1 where a run did not
+log it), so that a run measured on two threads is not taken for one that would run as fast on one core. A
+run's estimate is computed from the speeds runs logged on this machine (their run directories; a results
+copy may come from another machine): its own newest speed for the steps it has left; a run that has logged
+none yet takes the median of the core-seconds the logged runs of the same method took (else of any method)
+over the same env steps, each beyond its last row at its newest speed (the median: a run slowed by work
+beside it does not hold back the rest). A run with no estimate at all (no run of the campaign has logged a
+speed yet) may start: its first log rows measure it. A run on ``c`` cores *fits* when ``MARGIN`` times its
+estimate is within ``c`` times the time left: more threads count at best linear (two threads are ~1.4x one
+here), so a run given more cores than it was measured on may still be stopped at the limit, never the
+reverse (the margin covers start-up, evaluations and the slower late steps).
 
-:func:`plan_runs` chooses, in the campaign's order, up to one run per core among those that fit or have
-no estimate, and shares the cores among them: a run alone on two cores gets ``torch_threads=2``. When
-none fits, the first run that could end with every core (at best that many times faster) gets them all.
+:func:`plan_runs` chooses, in the campaign's order, up to one run per core among those that fit on one
+core or have no estimate, and shares the cores among them: a run alone on two cores gets
+``torch_threads=2``. When none fits, the first run that could end with every core gets them all.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ __all__ = [
 
 MARGIN = 1.15
 SPEED_CSV = Path("logs") / "scalars" / "env_steps_per_s.csv"
+THREADS_CSV = SPEED_CSV.with_name("torch_threads.csv")
 
 
 @dataclass
@@ -72,8 +77,8 @@ class TimeLimit:
         return time.monotonic() >= self.deadline
 
     def fits(self, seconds: float | None, cores: int = 1) -> bool:
-        """Whether a run estimated to take ``seconds`` (``None``: no estimate) ends in time on ``cores``
-        cores, counting them at best linear."""
+        """Whether a run estimated to take ``seconds`` of one core (``None``: no estimate) ends in time on
+        ``cores`` cores, counting them at best linear."""
         return seconds is None or MARGIN * seconds <= self.seconds_left() * cores
 
 
@@ -85,18 +90,28 @@ def format_hours(seconds: float) -> str:
 
 
 def logged_pace(run_dir: Path) -> Series | None:
-    """The speeds (``env_steps_per_s``) a run directory logged, or ``None``."""
+    """The speeds a run directory logged per core (``env_steps_per_s`` over ``torch_threads`` at each log
+    row: env steps per core-second), or ``None``."""
     try:
         pace = read_scalars(Path(run_dir) / SPEED_CSV)
     except (OSError, ValueError):
         return None
+    threads = np.ones_like(pace.values)
+    try:
+        logged = read_scalars(Path(run_dir) / THREADS_CSV)
+    except (OSError, ValueError):
+        logged = None
+    if logged is not None and len(logged):  # (each speed row with the threads of the same row)
+        at = np.searchsorted(logged.steps, pace.steps)
+        same = (at < len(logged.steps)) & (logged.steps[np.minimum(at, len(logged.steps) - 1)] == pace.steps)
+        threads[same] = np.maximum(logged.values[at[same]], 1.0)
     ok = np.isfinite(pace.values) & (pace.values > 0)
-    return Series(pace.steps[ok], pace.values[ok]) if ok.any() else None
+    return Series(pace.steps[ok], pace.values[ok] / threads[ok]) if ok.any() else None
 
 
 def seconds_between(pace: Series, start: int, stop: int) -> float:
-    """The seconds a run of this pace takes from env step ``start`` to ``stop``: each log row's speed over
-    its interval, the newest speed beyond the last row.
+    """The seconds a run of this pace (env steps per second, or per core-second) takes from env step
+    ``start`` to ``stop``: each log row's speed over its interval, the newest speed beyond the last row.
 
     Example:
         >>> pace = Series(np.array([100, 200]), np.array([10.0, 5.0]))  # 10 steps/s, then 5
@@ -113,7 +128,7 @@ def plan_runs(estimates: Sequence[tuple[str, float | None]], cores: int, limit: 
     """``{run: torch threads}`` of the runs to run now (see the module docstring).
 
     Args:
-        estimates: ``(run, seconds to its budget or None)`` in the campaign's order.
+        estimates: ``(run, core-seconds to its budget or None)`` in the campaign's order.
         cores: the cores the runs share (``--jobs``).
         limit: the time limit.
 
@@ -137,7 +152,8 @@ def plan_runs(estimates: Sequence[tuple[str, float | None]], cores: int, limit: 
 def estimate_seconds(
     campaign: Campaign, spec: RunSpec, done: int, total: int, runs_dir: Path
 ) -> float | None:
-    """Seconds ``spec`` needs from env step ``done`` to ``total`` (see the module docstring), or ``None``."""
+    """Core-seconds ``spec`` needs from env step ``done`` to ``total`` (see the module docstring), or
+    ``None``."""
     own = logged_pace(runs_dir / spec.name)
     if own is not None:
         return seconds_between(own, done, total)

@@ -170,12 +170,14 @@ class EpisodeStats:
         return int(done.sum())
 
     def flush(self, env_steps: int) -> dict[str, float]:
-        """Means over the log interval, and the env steps per second since the last flush."""
+        """Means over the log interval, the env steps per second since the last flush and the torch
+        threads they ran on (a campaign's time limit reads speeds per core)."""
         now = time.perf_counter()
         out = {k: sum(v) / len(v) for k, v in self._interval.items() if v}
         if self.recent_intrinsic:
             out["intrinsic_success_last10"] = sum(self.recent_intrinsic) / len(self.recent_intrinsic)
         out["env_steps_per_s"] = self._steps / max(now - self._t0, 1e-9)
+        out["torch_threads"] = float(torch.get_num_threads())
         self._interval = {k: [] for k in self._interval}
         self._t0, self._steps = now, 0
         return out
