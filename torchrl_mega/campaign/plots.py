@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -132,7 +133,8 @@ def draw_figure(campaign: Campaign, figure: Figure, results_dir: str | Path) -> 
         frameon=False,
         fontsize="small",
     )
-    fig.suptitle(figure.title)
+    # (wrapped to the panels' width: a one-panel figure would cut a long title off at both sides)
+    fig.suptitle(textwrap.fill(figure.title, width=int(10 * 4.6 * ncols)))
     return fig
 
 
