@@ -137,3 +137,19 @@ def test_a_runs_disk_that_fills_mid_run_fails_the_run_in_one_line_and_keeps_the_
     )
     # the results copy, outside the full disk, has the run's logged rows
     assert (tmp_path / "results" / "big_s0" / "logs" / "scalars" / "env_steps_per_s.csv").stat().st_size > 0
+
+
+def test_a_results_folder_that_fills_mid_run_is_one_line_and_the_run_goes_on(tmp_path):
+    # 64 KiB: the start's check fits, the run's ~30 scalar CSVs (a page each) do not
+    campaign = _campaign(tmp_path, [{"name": "her", "overrides": ["selector=env"]}])
+    proc = _in_namespace(tmp_path, campaign, "mount -t tmpfs -o size=64k tmpfs RESULTS")
+    assert _rc(proc) == 1 and "Traceback" not in proc.stdout + proc.stderr, proc.stderr[-3000:]
+    copy = tmp_path / "results" / "her_s0"
+    lines = proc.stdout.splitlines()
+    assert f"results copy: cannot write {copy} (No space left on device); retried at the next pass" in lines
+    assert (
+        f"results not all copied: cannot write {copy} (No space left on device): free some space or make it "
+        "writable, then run python -m torchrl_mega.campaign tiny again (it copies what is missing)"
+    ) in lines
+    assert "ended now: her_s0" in lines[-2]  # the run itself finished, in the runs directory
+    assert (tmp_path / "runs" / "her_s0" / "summary.json").is_file()

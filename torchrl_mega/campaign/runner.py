@@ -475,7 +475,10 @@ def run_campaign(
         states = campaign_states(campaign, runs_dir, results_dir)
         failed = any(s.state == FAILED for s in states) if limit else any(s.state in TODO for s in states)
         if sync.problem:  # the copies of some runs could not be written: runs and results disagree
-            note(f"results not all copied: {sync.problem}")
+            note(
+                f"results not all copied: {sync.problem}: free some space or make it writable, then run "
+                f"python -m torchrl_mega.campaign {campaign.name} again (it copies what is missing)"
+            )
             failed = True
         note(_summary(states, before, timed_out.is_set() and limit, total_steps, stop[0] if stop else None))
     finally:
