@@ -306,7 +306,7 @@ def test_cli_order_commands_and_override_errors_are_one_line(tmp_path, campaign,
     assert main([str(campaign), "runn", *dirs]) == 2
     assert (
         capsys.readouterr().err
-        == "error: unknown command 'runn' (did you mean 'run'? choose run, status, plot)\n"
+        == "error: unknown command 'runn' (did you mean 'run'? choose run, status, plot, table)\n"
     )
     assert main([str(campaign), "status", "--hours", "1", *dirs]) == 2
     assert capsys.readouterr().err == "error: --hours goes with run\n"
