@@ -11,7 +11,6 @@ column, and the seeds column names it.
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ import numpy as np
 
 from torchrl_mega.campaign.plots import last_step, method_runs
 from torchrl_mega.campaign.spec import LOGGED_METRICS, Campaign, CampaignError, _close
+from torchrl_mega.campaign.state import _read_json
 from torchrl_mega.plotting.curves import format_steps
 from torchrl_mega.plotting.runs import Run
 from torchrl_mega.training.progress import SUMMARY_FILE
@@ -81,13 +81,6 @@ def parse_column(text: str) -> Column:
     return Column(metric, at, to)
 
 
-def _summary(run: Run) -> dict:
-    try:
-        return json.loads((Path(run.path) / SUMMARY_FILE).read_text())
-    except (OSError, ValueError):
-        return {}
-
-
 def _value(run: Run, column: Column, finished: bool) -> float | None:
     series = run.scalars.get(column.metric)
     if series is None or len(series) == 0:
@@ -112,7 +105,7 @@ def _number(values: list[float]) -> str:
 
 
 def _end(run: Run, finished: bool) -> str:
-    summary = _summary(run)
+    summary = _read_json(Path(run.path) / SUMMARY_FILE) or {}
     if not finished:
         return "unfinished"
     if summary.get("end") == "solved":

@@ -96,15 +96,12 @@ def logged_pace(run_dir: Path) -> Series | None:
         pace = read_scalars(Path(run_dir) / SPEED_CSV)
     except (OSError, ValueError):
         return None
-    threads = np.ones_like(pace.values)
-    try:
+    try:  # (each speed row with the threads of the same row; 1 where none was logged)
         logged = read_scalars(Path(run_dir) / THREADS_CSV)
+        by_step = dict(zip(logged.steps.tolist(), logged.values.tolist(), strict=True))
     except (OSError, ValueError):
-        logged = None
-    if logged is not None and len(logged):  # (each speed row with the threads of the same row)
-        at = np.searchsorted(logged.steps, pace.steps)
-        same = (at < len(logged.steps)) & (logged.steps[np.minimum(at, len(logged.steps) - 1)] == pace.steps)
-        threads[same] = np.maximum(logged.values[at[same]], 1.0)
+        by_step = {}
+    threads = np.array([max(by_step.get(step, 1.0), 1.0) for step in pace.steps.tolist()])
     ok = np.isfinite(pace.values) & (pace.values > 0)
     return Series(pace.steps[ok], pace.values[ok] / threads[ok]) if ok.any() else None
 
