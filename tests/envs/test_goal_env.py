@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
+from torchrl_mega.envs.goal_env import make_gym_goal_env
 
 MAZE = "PointMaze_UMaze-v3"  # gymnasium-robotics: reward 1 on success, 0 otherwise; info["success"]
 
@@ -49,3 +50,16 @@ def test_maze_success_flag_is_read_from_info_success():
         if max(flags) == 1.0:
             break
     assert max(flags) == 1.0, "info['success'] was not read"
+
+
+def test_a_maze_leaves_no_file_in_the_temp_folder(tmp_path, monkeypatch):
+    # gymnasium-robotics writes each maze's MJCF to the temp folder and never deletes it
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    monkeypatch.setattr("tempfile.tempdir", None)  # re-read TMPDIR
+    env = make_gym_goal_env(MAZE)
+    assert env.unwrapped.tmp_xml_file_path.startswith(str(tmp_path))
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    env.close()
+    make_torchrl_goal_env(MAZE).rollout(3)
+    assert list(tmp_path.iterdir()) == []

@@ -3,9 +3,12 @@ TorchRL env's goal-key layout."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import inspect
+import os
+import tempfile
 from collections.abc import Sequence
 from typing import Any
 
@@ -81,6 +84,7 @@ def make_gym_goal_env(env_id: str, **gym_kwargs: Any) -> gym.Env:
             f"cannot make env {env_id!r} ({type(err).__name__}: {err}); pick a config in conf/env/ "
             "or a registered gymnasium goal-env id"
         ) from None
+    _remove_maze_xml(env)
     space = env.observation_space
     if not isinstance(space, gym.spaces.Dict) or not {"observation", "achieved_goal", "desired_goal"} <= set(
         space.spaces
@@ -90,6 +94,15 @@ def make_gym_goal_env(env_id: str, **gym_kwargs: Any) -> gym.Env:
             "achieved_goal and desired_goal"
         )
     return env
+
+
+def _remove_maze_xml(env: gym.Env) -> None:
+    # gymnasium-robotics' mazes write their MJCF to the temp folder and never delete it (one file per env
+    # made: thousands over a test suite or a sweep); MuJoCo has read it by now
+    path = getattr(env.unwrapped, "tmp_xml_file_path", None)
+    if isinstance(path, str) and os.path.dirname(path) == tempfile.gettempdir():
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(path)
 
 
 # the layout's entries an env produces (env_goal is GoalSelectionTransform's), renamed on the way out
