@@ -426,3 +426,44 @@ def test_status_checks_checkpoints_and_the_results_copy(campaign, tmp_path):
         "her_s0   finished at env step 400 (its results copy lacks summary.json: the runner copies it)"
         in status
     )
+
+
+def test_a_run_resumed_in_the_worker_that_checkpointed_it_is_stopped_again(tmp_path):
+    """joblib's workers outlive a launch: a run the runner checkpointed (to plan again) and resumed in the
+    same worker has the same directory and pid; the runner's SIGTERM must reach it again (before, the
+    runner was told to stop and the job ran on)."""
+    from torchrl_mega.campaign.runner import JobStopper
+
+    run_dir, count = tmp_path / "run", tmp_path / "sigterms"
+    worker = (  # a job: holds the run's lock, counts its SIGTERMs
+        "import signal, sys, time\nfrom pathlib import Path\n"
+        "from torchrl_mega.training.guard import acquire_lock\n"
+        f"acquire_lock(Path({str(run_dir)!r}))\n"
+        f"count = Path({str(count)!r})\n"
+        "signal.signal(signal.SIGTERM, lambda *_: count.write_text(str(int(count.read_text() or 0) + 1)))\n"
+        "count.write_text('0')\n"
+        "while True:\n    time.sleep(0.05)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", worker], cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 60
+        while not (count.is_file() and lock_holder(run_dir) == proc.pid):
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.05)
+
+        def sigterms(n: int, wait: float = 10.0) -> bool:
+            deadline = time.monotonic() + wait
+            while count.read_text() != str(n) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            return count.read_text() == str(n)
+
+        stop = JobStopper()
+        stop(run_dir)
+        stop(run_dir)  # the job is checkpointing: a second SIGTERM would stop it without one
+        assert sigterms(1) and not sigterms(2, wait=1.0)
+        stop.new_launch()  # the run is resumed in the same worker
+        stop(run_dir)
+        assert sigterms(2)
+    finally:
+        proc.kill()
+        proc.wait()

@@ -85,6 +85,24 @@ def test_speeds_logged_on_two_threads_count_two_cores(tmp_path):
     assert limit.fits(50.0, cores=2) and not limit.fits(50.0)
 
 
+def test_the_random_warm_up_is_no_speed_of_the_run(tmp_path):
+    """The warm-up (uniform random actions, no learning) runs about twice as fast: a run that logged only
+    its rows was taken for one that ends in time, started on both cores, then stopped as late."""
+    path = write_campaign(tmp_path, [{"name": "a", "overrides": ["selector=env"]}], seeds=[[0, 1]])
+    campaign, runs = load_campaign(path), tmp_path / "runs"
+    fake_run(runs / "a_s0", {100: 10.0, 200: 5.0, 300: 4.0}, threads={100: 1, 200: 1, 300: 1})
+    fake_run(runs / "a_s1", {100: 10.0}, finished=False)
+    for run in ("a_s0", "a_s1"):
+        (runs / run / ".hydra").mkdir()
+        (runs / run / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"train": {"random_steps": 100}}))
+    # a_s1 logged only warm-up rows: a_s0's speeds after its warm-up (5 steps/s to 200, then 4)
+    assert estimate_seconds(campaign, campaign.run("a_s1"), 100, 400, runs) == 20 + 25 + 25
+    # a_s0: its warm-up counts at its first speed after it (longer than it took: never too short)
+    assert estimate_seconds(campaign, campaign.run("a_s0"), 0, 300, runs) == 40 + 25
+    (runs / "a_s0" / "logs" / "scalars" / "env_steps_per_s.csv").write_text("100,10.0\n")
+    assert estimate_seconds(campaign, campaign.run("a_s1"), 100, 400, runs) is None  # nothing learnt yet
+
+
 def test_the_plan_starts_what_ends_in_time_and_gives_idle_cores_to_the_runs_that_run():
     limit = TimeLimit(1.0)
     assert plan_runs([("a", None), ("b", None), ("c", None)], 2, limit) == {"a": 1, "b": 1}  # (probes)

@@ -218,6 +218,26 @@ def _ended_since(run_dir: Path, since: float) -> bool:
     return False
 
 
+class JobStopper:
+    """Sends SIGTERM (checkpoint and exit) to the job that holds a run directory's lock, once per launch.
+
+    Once: a job stopping after its current step is not signalled twice (a second SIGTERM stops it at once,
+    without a checkpoint). Per launch: joblib's workers outlive a launch, so a run resumed in the worker
+    that was signalled to checkpoint it has the same directory and pid, and must be signalled again.
+    """
+
+    def __init__(self) -> None:
+        self._sent: set[tuple[Path, int]] = set()
+
+    def __call__(self, run_dir: Path) -> None:
+        if (pid := lock_holder(run_dir)) and pid != os.getpid() and (run_dir, pid) not in self._sent:
+            self._sent.add((run_dir, pid))
+            os.kill(pid, signal.SIGTERM)
+
+    def new_launch(self) -> None:
+        self._sent.clear()
+
+
 def run_campaign(
     campaign: Campaign,
     runs_dir: str | Path,
@@ -282,14 +302,10 @@ def run_campaign(
     stop: list[int] = []
     timed_out = threading.Event()
     launched: list[Path] = []
-    signalled: set[tuple[Path, int]] = set()
     yielded: set[str] = set()  # runs the runner checkpointed to plan again (not a stop, not an attempt)
     launching = threading.Event()
 
-    def terminate(run_dir: Path) -> None:  # the job checkpoints and exits
-        if (pid := lock_holder(run_dir)) and pid != os.getpid() and (run_dir, pid) not in signalled:
-            signalled.add((run_dir, pid))
-            os.kill(pid, signal.SIGTERM)
+    terminate = JobStopper()
 
     def keep_terminating() -> None:  # a job that took its run's lock after the signal is stopped too
         while launching.is_set():
@@ -442,6 +458,7 @@ def run_campaign(
                         more += f" (torch_threads={threads[s.spec.name]})"
                     note(f"{how} {s.spec.name}{more}")
                 launched[:] = [runs_dir / s.spec.name for s in todo]
+                terminate.new_launch()
                 launch_overrides = list(launcher)
                 if limit is not None:  # (joblib runs one job in its own process only from two workers up)
                     launch_overrides.append(f"hydra.launcher.n_jobs={max(cores, 2)}")

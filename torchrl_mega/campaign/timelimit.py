@@ -1,17 +1,18 @@
 """A runner's time limit (``run --hours H``): which runs can end before it, and how many cores each gets.
 
-Estimates are in *core-seconds*: a run's logged speeds (``env_steps_per_s``, the speed over each log
-interval) divided by the torch threads it ran on (``torch_threads``, logged beside it; 1 where a run did not
-log it), so that a run measured on two threads is not taken for one that would run as fast on one core. A
-run's estimate is computed from the speeds runs logged on this machine (their run directories; a results
-copy may come from another machine): its own newest speed for the steps it has left; a run that has logged
-none yet takes the median of the core-seconds the logged runs of the same method took (else of any method)
-over the same env steps, each beyond its last row at its newest speed (the median: a run slowed by work
-beside it does not hold back the rest). A run with no estimate at all (no run of the campaign has logged a
-speed yet) may start: its first log rows measure it. A run on ``c`` cores *fits* when ``MARGIN`` times its
-estimate is within ``c`` times the time left: more threads count at best linear (two threads are ~1.4x one
-here), so a run given more cores than it was measured on may still be stopped at the limit, never the
-reverse (the margin covers start-up, evaluations and the slower late steps).
+Estimates are in *core-seconds*: a run's logged speeds (``env_steps_per_s``, the speed over each log interval)
+divided by the torch threads it ran on (``torch_threads``, logged beside it; 1 where a run did not log it), so
+that a run measured on two threads is not taken for one that would run as fast on one core. A run's estimate
+is computed from the speeds runs logged on this machine (their run directories; a results copy may come from
+another machine): its own newest speed for the steps it has left; a run that has logged none yet takes the
+median of the core-seconds the logged runs of the same method took (else of any method) over the same env
+steps, each beyond its last row at its newest speed (the median: a run slowed by work beside it does not hold
+back the rest). Rows of the random warm-up (``train.random_steps``, no learning yet, about twice as fast) are
+not speeds of the run. A run with no estimate at all (no run of the campaign has logged a speed yet) may
+start: its first log rows measure it. A run on ``c`` cores *fits* when ``MARGIN`` times its estimate is within
+``c`` times the time left: more threads count at best linear (two threads are ~1.4x one here), so a run given
+more cores than it was measured on may still be stopped at the limit, never the reverse (the margin covers
+start-up, evaluations and the slower late steps).
 
 :func:`plan_runs` chooses, in the campaign's order, up to one run per core among those that fit on one
 core or have no estimate, and shares the cores among them: a run alone on two cores gets
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from torchrl_mega.campaign.spec import Campaign, RunSpec
 from torchrl_mega.plotting.runs import Series, read_scalars
@@ -91,7 +93,12 @@ def format_hours(seconds: float) -> str:
 
 def logged_pace(run_dir: Path) -> Series | None:
     """The speeds a run directory logged per core (``env_steps_per_s`` over ``torch_threads`` at each log
-    row: env steps per core-second), or ``None``."""
+    row: env steps per core-second) after its random warm-up (``train.random_steps`` of its
+    ``.hydra/config.yaml``), or ``None``.
+
+    The warm-up's rows are left out: without learning it runs about twice as fast as the rest, so a run
+    that has logged only those would look twice as fast as it is (and be started, then stopped as late).
+    """
     try:
         pace = read_scalars(Path(run_dir) / SPEED_CSV)
     except (OSError, ValueError):
@@ -102,8 +109,16 @@ def logged_pace(run_dir: Path) -> Series | None:
     except (OSError, ValueError):
         by_step = {}
     threads = np.array([max(by_step.get(step, 1.0), 1.0) for step in pace.steps.tolist()])
-    ok = np.isfinite(pace.values) & (pace.values > 0)
+    ok = np.isfinite(pace.values) & (pace.values > 0) & (pace.steps > _warmup_steps(run_dir))
     return Series(pace.steps[ok], pace.values[ok] / threads[ok]) if ok.any() else None
+
+
+def _warmup_steps(run_dir: Path) -> int:
+    try:
+        config = yaml.safe_load((Path(run_dir) / ".hydra" / "config.yaml").read_text()) or {}
+        return int(config.get("train", {}).get("random_steps", 0))
+    except (OSError, ValueError, AttributeError, TypeError, yaml.YAMLError):
+        return 0
 
 
 def seconds_between(pace: Series, start: int, stop: int) -> float:
