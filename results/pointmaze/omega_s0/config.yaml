@@ -61,7 +61,7 @@ torch_threads: 1
 relabel: rfaab_1_4_3_1_1
 resume: null
 train:
-  total_steps: 1000000
+  total_steps: 750000
   num_envs: 4
   parallel: false
   steps_per_batch: 1

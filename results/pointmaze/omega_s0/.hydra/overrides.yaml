@@ -1,8 +1,9 @@
 - +experiment=cpu_pointmaze_solve
 - train.stop_at_success=true
+- train.total_steps=750000
 - train.checkpoint_every=50000
 - train.progress=false
-- torch_threads=1
 - agent.compile=true
 - selector=omega
 - seed=0
+- torch_threads=1

@@ -1,0 +1,9 @@
+- +experiment=cpu_pointmaze_solve
+- train.stop_at_success=true
+- train.total_steps=750000
+- train.checkpoint_every=50000
+- train.progress=false
+- agent.compile=true
+- selector=mega
+- seed=2
+- torch_threads=1

@@ -1,0 +1,97 @@
+agent:
+  name: ddpg
+  hidden:
+  - 256
+  - 256
+  layer_norm: true
+  gamma: 0.98
+  lr: 0.001
+  action_l2: 0.1
+  grad_clip: 5.0
+  tau: 0.05
+  target_update_every: 40
+  clip_target: true
+  action_noise: 0.1
+  epsilon: 0.1
+  policy_delay: 1
+  update_order: sequential
+  fused_adam: true
+  compile: true
+  compile_mode: null
+  norm_eps: 1.0e-08
+  norm_std_min: 0.0
+  norm_prior_count: 0.0001
+selector:
+  name: mega
+  cutoff: true
+  go_explore: true
+  num_candidates: 100
+  cutoff_start: -3.0
+  cutoff_window: 10
+  cutoff_lower_at: 0.7
+  cutoff_raise_at: 0.3
+  cutoff_step: 1.0
+density:
+  name: kde
+  fit_every: 1
+  fit_samples: 10000
+  entropy_every: 250
+  entropy_samples: 500
+  kernel: gaussian
+  bandwidth: 0.1
+logger:
+  backend: csv
+  wandb_kwargs: null
+env:
+  name: pointmaze
+  id: torchrl_mega/PointMaze-v0
+  kwargs: {}
+  batched: true
+  max_episode_steps: 50
+  terminate_on_success: true
+  eval_success: any
+  reward_offset: 0.0
+  go_explore: 0.1
+seed: 2
+device: cpu
+torch_threads: 1
+relabel: rfaab_1_4_3_1_1
+resume: null
+train:
+  total_steps: 750000
+  num_envs: 4
+  parallel: false
+  steps_per_batch: 1
+  optimize_every: 2
+  batch_size: 512
+  min_buffer: 2500
+  random_steps: 5000
+  relabel_warmup_steps: 25000
+  mep: false
+  buffer_size: null
+  replay_on_device: false
+  replay_keys:
+  - observation
+  - desired_goal
+  - achieved_goal
+  - env_goal
+  - action
+  - next.observation
+  - next.desired_goal
+  - next.achieved_goal
+  - next.reward
+  - next.done
+  - next.terminated
+  eval_every: 10000
+  eval_episodes: 30
+  eval_envs: 10
+  log_every: 5000
+  checkpoint_every: 50000
+  checkpoint_replay: true
+  progress: false
+  timing: false
+  objective: test_success
+  stop_at_success: true
+  success_threshold: 0.9
+  success_evals: 3
+search: null
