@@ -12,6 +12,7 @@ from typing import Any
 import yaml
 
 from torchrl_mega.campaign.spec import Campaign, RunSpec
+from torchrl_mega.scalars import parse_row
 from torchrl_mega.training.guard import lock_holder
 from torchrl_mega.training.progress import SUMMARY_FILE
 
@@ -68,16 +69,10 @@ def _last_row(path: Path) -> tuple[int, float] | None:
         with open(path, "rb") as fh:
             fh.seek(0, os.SEEK_END)
             fh.seek(max(fh.tell() - 512, 0))
-            lines = fh.read().decode(errors="replace").splitlines()
+            lines = fh.read().splitlines()
     except OSError:
         return None
-    for line in reversed(lines):
-        try:
-            step, value = line.split(",")
-            return int(float(step)), float(value)
-        except ValueError:
-            continue
-    return None
+    return next((row for line in reversed(lines) if (row := parse_row(line)) is not None), None)
 
 
 def _progress(run_dir: Path) -> tuple[int | None, float | None]:

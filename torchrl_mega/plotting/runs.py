@@ -30,6 +30,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from torchrl_mega.scalars import parse_row
+
 __all__ = [
     "CONFIG_FILE",
     "SCALARS_DIR",
@@ -183,7 +185,7 @@ def read_scalars(path: str | Path) -> Series:
     except OSError as err:
         raise PlotInputError(f"{path}: cannot read it ({err.strerror or err})") from None
     for number, line in enumerate(lines, 1):
-        row = _scalar_row(line)
+        row = parse_row(line)
         if row is not None:
             rows.append(row)
         elif line.endswith((b"\n", b"\r")):  # (an unterminated last line: a live run's, half-written)
@@ -201,15 +203,6 @@ def read_scalars(path: str | Path) -> Series:
     # the last occurrence of each step: np.unique's first occurrence in the reversed arrays
     unique, index = np.unique(steps[::-1], return_index=True)
     return Series(unique, values[::-1][index])
-
-
-def _scalar_row(line: bytes) -> tuple[int, float] | None:
-    """``(env_step, value)`` of one CSV line, or ``None`` where it is not such a row."""
-    try:
-        fields = next(csv.reader([line.decode()]))
-        return (int(float(fields[0])), float(fields[1])) if len(fields) == 2 else None
-    except (UnicodeDecodeError, ValueError, OverflowError, StopIteration, csv.Error):
-        return None
 
 
 def load_config(path: str | Path) -> dict[str, Any]:

@@ -16,6 +16,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_mega.envs.goal_env import SUCCESS_KEY
+from torchrl_mega.scalars import parse_row
 
 log = logging.getLogger(__name__)
 
@@ -272,9 +273,5 @@ def truncate_scalar_logs(log_dir: str | Path, step: int) -> int:
 
 def _row_step(line: bytes) -> int | None:
     """The env step of a complete ``step,value`` row, else ``None``."""
-    if not line.endswith(b"\n"):
-        return None
-    try:
-        return int(line.split(b",", 1)[0])
-    except ValueError:
-        return None
+    row = parse_row(line) if line.endswith(b"\n") else None
+    return None if row is None else row[0]
