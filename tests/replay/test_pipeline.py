@@ -7,7 +7,7 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import SerialEnv
 from torchrl.modules import MLP
-from torchrl.objectives import DDPGLoss
+from torchrl.objectives import DDPGLoss, SoftUpdate
 
 from torchrl_mega.envs import GoalEnvReward, make_torchrl_goal_env
 from torchrl_mega.replay import GROUP_KEY, RFAABSampler, RFAABWriter
@@ -43,8 +43,11 @@ def test_rfaab_buffer_in_a_plain_torchrl_ddpg_pipeline():
     )
     loss = DDPGLoss(actor, critic)
     loss.make_value_estimator(gamma=0.98)
+    target = SoftUpdate(loss, tau=0.05)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
-    collector = Collector(env, actor, frames_per_batch=50, total_frames=400)
+    collector = Collector(
+        env, actor, frames_per_batch=50, total_frames=400, auto_register_policy_transforms=False
+    )
     for batch in collector:
         rb.extend(batch)
         if len(rb) == 0:
@@ -55,6 +58,7 @@ def test_rfaab_buffer_in_a_plain_torchrl_ddpg_pipeline():
         optim.zero_grad()
         (losses["loss_actor"] + losses["loss_value"]).backward()
         optim.step()
+        target.step()
     collector.shutdown()
     assert len(rb) == 400  # 8 episodes of 50 steps
     assert torch.isfinite(losses["loss_value"])
