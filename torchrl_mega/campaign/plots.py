@@ -2,7 +2,9 @@
 
 One figure per entry of the campaign file's ``figures``: one panel per metric, one line per method: the
 mean over the seeds whose results exist, with a +-1 std band (the paper's style), against env steps or
-wall-clock hours. A method with an unfinished seed is drawn dashed and says so in the legend.
+wall-clock hours. A method is drawn from its finished seeds, and its legend names the unfinished ones left
+out (a mean over seeds that stop at different steps would change meaning along the curve); a method with no
+finished seed yet is drawn dashed from its unfinished ones.
 """
 
 from __future__ import annotations
@@ -79,11 +81,11 @@ def draw_figure(campaign: Campaign, figure: Figure, results_dir: str | Path) -> 
     for i, name in enumerate(figure.methods):
         method = campaign.methods[name]
         finished, unfinished = method_runs(campaign, results_dir, name)
-        runs = finished + unfinished
+        runs = finished or unfinished
         if not runs:
             continue
         colour = f"C{i % 10}"
-        dashed = bool(unfinished)
+        dashed = not finished
         for ax, metric in zip(axes, figure.metrics, strict=False):
             if figure.x == "wall_clock":
                 shown = []
@@ -106,8 +108,9 @@ def draw_figure(campaign: Campaign, figure: Figure, results_dir: str | Path) -> 
         seeds = f"{len(runs)} seed{'s' * (len(runs) != 1)}"
         if unfinished:
             at = ", ".join(f"{Path(r.path).name} at {format_steps(last_step(r))}" for r in unfinished)
-            seeds += f"; unfinished: {at}"
-        labels[name] = f"{method.label} ({seeds})"
+            seeds += f"; unfinished: {at}" if dashed else f"; not drawn, unfinished: {at}"
+        # (wrapped to a panel's width: a legend column may not be wider than its panel)
+        labels[name] = textwrap.fill(f"{method.label} ({seeds})", width=int(13 * 4.6))
     if not handles:
         return None
     for ax, metric in zip(axes, figure.metrics, strict=False):
