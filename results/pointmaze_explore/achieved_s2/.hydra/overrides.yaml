@@ -1,5 +1,5 @@
 - +experiment=cpu_pointmaze
 - train.progress=false
-- torch_threads=1
 - selector=achieved
 - seed=2
+- torch_threads=1
