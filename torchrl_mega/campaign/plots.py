@@ -63,6 +63,11 @@ def method_runs(campaign: Campaign, results_dir: Path, method: str) -> tuple[lis
     return finished, unfinished
 
 
+def no_results(campaign: Campaign, results_dir: Path) -> CampaignError:
+    """The error of a figure or table asked for before any run of ``campaign`` has results."""
+    return CampaignError(f"{results_dir}: no results of campaign {campaign.name}'s runs yet")
+
+
 def last_step(run: Run) -> int:
     """The newest env step a run logged."""
     return max((int(s.steps[-1]) for s in run.scalars.values() if len(s)), default=0)
@@ -172,5 +177,5 @@ def plot_campaign(campaign: Campaign, results_dir: str | Path, out_dir: str | Pa
         if fig is not None:
             written.append(_save(fig, Path(out_dir) / f"{figure.name}.png"))
     if not written and campaign.figures:
-        raise CampaignError(f"{results_dir}: no results of campaign {campaign.name}'s runs yet")
+        raise no_results(campaign, results_dir)
     return written

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_mega.campaign.plots import last_step, method_runs
+from torchrl_mega.campaign.plots import last_step, method_runs, no_results
 from torchrl_mega.campaign.spec import LOGGED_METRICS, Campaign, CampaignError, _close
 from torchrl_mega.campaign.state import _read_json
 from torchrl_mega.plotting.curves import format_steps
@@ -150,7 +150,7 @@ def campaign_table(
             cells.append(_number(values) if values else "-")
         rows.append(cells)
     if not rows:
-        raise CampaignError(f"{results_dir}: no results of campaign {campaign.name}'s runs yet")
+        raise no_results(campaign, results_dir)
     head = ["method", "seeds", *(c.title for c in parsed)]
     lines = [head, ["---"] * len(head), *rows]
     return "\n".join("| " + " | ".join(line) + " |" for line in lines)
