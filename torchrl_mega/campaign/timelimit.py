@@ -28,10 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from torchrl_mega.campaign.spec import Campaign, RunSpec
-from torchrl_mega.plotting.runs import Series, read_scalars
+from torchrl_mega.plotting.runs import Series, load_config, read_scalars
 
 __all__ = [
     "MARGIN",
@@ -115,9 +114,8 @@ def logged_pace(run_dir: Path) -> Series | None:
 
 def _warmup_steps(run_dir: Path) -> int:
     try:
-        config = yaml.safe_load((Path(run_dir) / ".hydra" / "config.yaml").read_text()) or {}
-        return int(config.get("train", {}).get("random_steps", 0))
-    except (OSError, ValueError, AttributeError, TypeError, yaml.YAMLError):
+        return int(load_config(run_dir).get("train", {}).get("random_steps", 0))
+    except (ValueError, AttributeError, TypeError):  # (PlotInputError is a ValueError)
         return 0
 
 
