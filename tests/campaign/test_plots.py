@@ -53,6 +53,5 @@ def test_a_method_is_drawn_from_its_finished_seeds_and_names_the_unfinished(tmp_
     fig = draw_figure(campaign, figure, results)
     (line,) = [ln for ln in fig.axes[0].get_lines() if ln.get_color() == "C0"]
     assert line.get_linestyle() == "--"
-    assert "MEGA (2 seeds; unfinished: mega_s1 at 20k, mega_s2 at 50k)" in [
-        t.get_text() for t in fig.legends[0].get_texts()
-    ]
+    texts = [" ".join(t.get_text().split()) for t in fig.legends[0].get_texts()]
+    assert "MEGA (2 seeds; unfinished: mega_s1 at 20k, mega_s2 at 50k)" in texts
